@@ -1,0 +1,586 @@
+"""Read, validate and write ``pcc-recording/1`` folders (``shared/recording-format.md``).
+
+A recording is a folder with ``meta.json`` (geometry, rate, calibration windows) and ``frames.csv``
+(one row per frame). :func:`read_recording` turns it into a typed :class:`Recording`; every problem
+in the input raises :class:`RecordingError` with one line naming the file, the row and the column,
+unless ``skip_bad=True``, in which case bad rows are kept in place (so outputs stay aligned with the
+input), marked invalid, counted and described in :attr:`Recording.bad_rows`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from .kinematics import quat_wxyz_to_matrix
+
+__all__ = [
+    "FORMAT",
+    "RecordingError",
+    "TendonSpec",
+    "SegmentSpec",
+    "RobotSpec",
+    "BendWindow",
+    "CalibrationSpec",
+    "Meta",
+    "Recording",
+    "read_meta",
+    "read_recording",
+    "write_recording",
+    "imu_columns",
+]
+
+FORMAT = "pcc-recording/1"
+# Rate check: the median frame interval may differ from 1/rate_hz by this fraction before the
+# meta.json is called inconsistent with the CSV (live recordings jitter; a wrong rate is 2x off).
+_RATE_TOLERANCE = 0.25
+# Quaternions shorter than this are "zero" (no orientation); readers normalise all others.
+_MIN_QUAT_NORM = 1e-6
+
+
+class RecordingError(ValueError):
+    """Bad input in a recording; ``str()`` is one line naming file, row and column."""
+
+
+def imu_columns(i: int) -> list[str]:
+    """Quaternion columns of IMU ``i`` (1-based), in ``w, x, y, z`` order."""
+    return [f"imu{i}_q{c}" for c in "wxyz"]
+
+
+# --------------------------------------------------------------------------------------------
+# meta.json
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TendonSpec:
+    """One tendon of a segment (conventions.md, "Tendons")."""
+
+    column: str  # frames.csv column with its length, m
+    angle_deg: float  # angle in the segment base frame's xy-plane, deg
+    radius: float  # distance from the backbone, m
+
+
+@dataclass(frozen=True)
+class SegmentSpec:
+    """Geometry of one segment and its IMU."""
+
+    length: float  # backbone length L, m
+    imu_s: float = 1.0  # arc fraction of the IMU, in (0, 1]
+    imu_mount_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # R_Si_imu
+    tendons: tuple[TendonSpec, ...] = ()
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Geometry of the whole chain."""
+
+    segments: tuple[SegmentSpec, ...]
+    base_orientation_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # R_W_0
+
+    @property
+    def n(self) -> int:
+        """Number of segments (and IMUs)."""
+        return len(self.segments)
+
+    @property
+    def lengths(self) -> NDArray[np.float64]:
+        """Segment lengths, shape (n,), m."""
+        return np.array([s.length for s in self.segments])
+
+    @property
+    def total_length(self) -> float:
+        """Sum of segment lengths, m."""
+        return float(self.lengths.sum())
+
+    @property
+    def imu_s(self) -> NDArray[np.float64]:
+        """IMU arc fractions, shape (n,)."""
+        return np.array([s.imu_s for s in self.segments])
+
+    @property
+    def R_W_0(self) -> NDArray[np.float64]:
+        """Base orientation, shape (3, 3)."""
+        return quat_wxyz_to_matrix(self.base_orientation_wxyz)
+
+    @property
+    def R_mount(self) -> NDArray[np.float64]:
+        """Board mountings ``R_Si_imu``, shape (n, 3, 3)."""
+        return quat_wxyz_to_matrix(np.array([s.imu_mount_wxyz for s in self.segments]))
+
+
+@dataclass(frozen=True)
+class BendWindow:
+    """A window ``start < t <= end`` of bends in a known plane (``calibration.bends``)."""
+
+    start: float  # s
+    end: float  # s
+    plane_deg: float  # azimuth of the bending plane in each segment's base frame, deg
+
+
+@dataclass(frozen=True)
+class CalibrationSpec:
+    """Calibration windows of a recording."""
+
+    straight_until: float  # frames with t <= this are straight and drift-free, s
+    bends: tuple[BendWindow, ...] = ()
+    mocap_until: float | None = None  # s; mc_seg{i} bodies valid up to here
+
+
+@dataclass(frozen=True)
+class Meta:
+    """Contents of ``meta.json``. Unknown keys are kept in ``extra`` and written back."""
+
+    rate_hz: float  # nominal frame rate, Hz
+    robot: RobotSpec
+    calibration: CalibrationSpec
+    name: str = ""
+    units: dict[str, str] = field(
+        default_factory=lambda: {"length": "m", "angle": "rad", "time": "s"}
+    )
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary in the ``pcc-recording/1`` layout."""
+        segs = []
+        for s in self.robot.segments:
+            d: dict[str, Any] = {
+                "length": s.length,
+                "imu_s": s.imu_s,
+                "imu_mount_wxyz": list(s.imu_mount_wxyz),
+            }
+            if s.tendons:
+                d["tendons"] = [
+                    {"column": t.column, "angle_deg": t.angle_deg, "radius": t.radius}
+                    for t in s.tendons
+                ]
+            segs.append(d)
+        cal = self.calibration
+        out: dict[str, Any] = {
+            "format": FORMAT,
+            "name": self.name,
+            "rate_hz": self.rate_hz,
+            "robot": {
+                "base_orientation_wxyz": list(self.robot.base_orientation_wxyz),
+                "segments": segs,
+            },
+            "calibration": {
+                "straight_until": cal.straight_until,
+                "bends": [
+                    {"from": b.start, "to": b.end, "plane_deg": b.plane_deg} for b in cal.bends
+                ],
+                "mocap_until": cal.mocap_until,
+            },
+            "units": dict(self.units),
+        }
+        out.update(self.extra)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "meta.json") -> Meta:
+        """Parse and validate a ``meta.json`` dictionary; errors name ``source`` and the key."""
+        return _parse_meta(d, source)
+
+
+def _err(source: str, msg: str) -> RecordingError:
+    return RecordingError(f"{source}: {msg}")
+
+
+def _number(x: Any, source: str, key: str, positive: bool = False) -> float:
+    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+        raise _err(source, f"{key} must be a finite number, got {x!r}")
+    if positive and x <= 0:
+        raise _err(source, f"{key} must be positive, got {x!r}")
+    return float(x)
+
+
+def _quat(x: Any, source: str, key: str) -> tuple[float, float, float, float]:
+    if not isinstance(x, list | tuple) or len(x) != 4:
+        raise _err(source, f"{key} must be a list of 4 numbers (w, x, y, z), got {x!r}")
+    vals = tuple(_number(v, source, key) for v in x)
+    norm = math.sqrt(sum(v * v for v in vals))
+    if norm < _MIN_QUAT_NORM:
+        raise _err(source, f"{key} is a zero quaternion")
+    return tuple(v / norm for v in vals)  # type: ignore[return-value]
+
+
+def _parse_meta(d: Any, source: str) -> Meta:
+    if not isinstance(d, dict):
+        raise _err(source, "top level must be a JSON object")
+    fmt = d.get("format")
+    if fmt != FORMAT:
+        raise _err(source, f"format must be {FORMAT!r}, got {fmt!r}")
+    known = {"format", "name", "rate_hz", "robot", "calibration", "units"}
+    if "rate_hz" not in d:
+        raise _err(source, "missing key rate_hz")
+    rate = _number(d["rate_hz"], source, "rate_hz", positive=True)
+    robot = d.get("robot")
+    if not isinstance(robot, dict):
+        raise _err(source, "missing object robot")
+    segs_in = robot.get("segments")
+    if not isinstance(segs_in, list) or not segs_in:
+        raise _err(source, "robot.segments must be a non-empty list")
+    segs = []
+    for i, s in enumerate(segs_in, start=1):
+        key = f"robot.segments[{i - 1}]"
+        if not isinstance(s, dict) or "length" not in s:
+            raise _err(source, f"{key} must be an object with a length")
+        length = _number(s["length"], source, f"{key}.length", positive=True)
+        imu_s = _number(s.get("imu_s", 1.0), source, f"{key}.imu_s")
+        if not 0.0 < imu_s <= 1.0:
+            raise _err(source, f"{key}.imu_s must be in (0, 1], got {imu_s}")
+        mount = _quat(s.get("imu_mount_wxyz", [1, 0, 0, 0]), source, f"{key}.imu_mount_wxyz")
+        tendons = []
+        for j, t in enumerate(s.get("tendons") or []):
+            tkey = f"{key}.tendons[{j}]"
+            if not isinstance(t, dict) or not isinstance(t.get("column"), str):
+                raise _err(source, f"{tkey} must be an object with a column name")
+            tendons.append(
+                TendonSpec(
+                    column=t["column"],
+                    angle_deg=_number(t.get("angle_deg"), source, f"{tkey}.angle_deg"),
+                    radius=_number(t.get("radius"), source, f"{tkey}.radius", positive=True),
+                )
+            )
+        segs.append(SegmentSpec(length, imu_s, mount, tuple(tendons)))
+    base = _quat(
+        robot.get("base_orientation_wxyz", [1, 0, 0, 0]), source, "robot.base_orientation_wxyz"
+    )
+    cal = d.get("calibration")
+    if not isinstance(cal, dict) or "straight_until" not in cal:
+        raise _err(source, "missing calibration.straight_until")
+    straight = _number(cal["straight_until"], source, "calibration.straight_until")
+    bends = []
+    for j, b in enumerate(cal.get("bends") or []):
+        bkey = f"calibration.bends[{j}]"
+        if not isinstance(b, dict):
+            raise _err(source, f"{bkey} must be an object")
+        start = _number(b.get("from"), source, f"{bkey}.from")
+        end = _number(b.get("to"), source, f"{bkey}.to")
+        if end <= start:
+            raise _err(source, f"{bkey}: 'to' ({end}) must be after 'from' ({start})")
+        bends.append(
+            BendWindow(start, end, _number(b.get("plane_deg"), source, f"{bkey}.plane_deg"))
+        )
+    mocap_until = cal.get("mocap_until")
+    if mocap_until is not None:
+        mocap_until = _number(mocap_until, source, "calibration.mocap_until")
+    units = d.get("units") or {"length": "m", "angle": "rad", "time": "s"}
+    return Meta(
+        rate_hz=rate,
+        robot=RobotSpec(tuple(segs), base),
+        calibration=CalibrationSpec(straight, tuple(bends), mocap_until),
+        name=str(d.get("name", "")),
+        units=dict(units),
+        extra={k: v for k, v in d.items() if k not in known},
+    )
+
+
+def read_meta(path: str | Path) -> Meta:
+    """Read and validate ``meta.json`` (a folder or the file itself)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "meta.json"
+    if not path.exists():
+        raise RecordingError(f"{path}: no such file")
+    try:
+        d = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise RecordingError(f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})")
+    return _parse_meta(d, str(path))
+
+
+# --------------------------------------------------------------------------------------------
+# frames.csv
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BadRow:
+    """One row that failed validation (kept in place, marked invalid, with ``skip_bad``)."""
+
+    row: int  # 1-based data row (the CSV line is row + 1)
+    column: str
+    reason: str
+
+    def __str__(self) -> str:
+        return f"row {self.row} (line {self.row + 1}), column {self.column}: {self.reason}"
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """A validated recording.
+
+    Attributes
+    ----------
+    meta : Meta
+        Geometry, rate and calibration windows.
+    t : ndarray, shape (frames,)
+        Time, s.
+    quat_wxyz : ndarray, shape (frames, n, 4)
+        Orientation each IMU reports in its own reference, normalised, uncalibrated. NaN in
+        invalid rows.
+    frames : pandas.DataFrame
+        Every column of ``frames.csv`` (numeric; blank cells NaN), one row per frame.
+    valid : ndarray of bool, shape (frames,)
+        False for rows skipped as bad.
+    bad_rows : tuple of BadRow
+        Why each invalid row was skipped (first problem per row).
+    source : str
+        Where it was read from (for messages).
+    """
+
+    meta: Meta
+    t: NDArray[np.float64]
+    quat_wxyz: NDArray[np.float64]
+    frames: pd.DataFrame
+    valid: NDArray[np.bool_]
+    bad_rows: tuple[BadRow, ...] = ()
+    source: str = "<memory>"
+
+    @property
+    def n(self) -> int:
+        """Number of segments."""
+        return self.meta.robot.n
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def robot(self) -> RobotSpec:
+        """Shortcut for ``meta.robot``."""
+        return self.meta.robot
+
+    def R_imu(self) -> NDArray[np.float64]:
+        """Reported IMU orientations as matrices, shape (frames, n, 3, 3); NaN where invalid."""
+        out = np.full(self.quat_wxyz.shape[:-1] + (3, 3), np.nan)
+        out[self.valid] = quat_wxyz_to_matrix(self.quat_wxyz[self.valid])
+        return out
+
+    def has(self, *columns: str) -> bool:
+        """True if every named column is present."""
+        return all(c in self.frames.columns for c in columns)
+
+    def gt_q(self) -> NDArray[np.float64] | None:
+        """Truth configuration ``(frames, n, 2)`` from ``gt_seg{i}_dx, _dy``, or None."""
+        cols = [f"gt_seg{i}_d{a}" for i in range(1, self.n + 1) for a in "xy"]
+        if not self.has(*cols):
+            return None
+        return self.frames[cols].to_numpy(float).reshape(len(self), self.n, 2)
+
+    def gt_drift(self) -> NDArray[np.float64] | None:
+        """Truth drift angles ``(frames, n)`` from ``gt_imu{i}_drift``, rad, or None."""
+        cols = [f"gt_imu{i}_drift" for i in range(1, self.n + 1)]
+        if not self.has(*cols):
+            return None
+        return self.frames[cols].to_numpy(float)
+
+    def mc_pose(self, body: str) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """Motion-capture pose of ``body`` (``base``, ``seg1``..): positions (frames, 3), m, and
+        ``quat_wxyz`` (frames, 4); NaN where occluded. None if the columns are absent."""
+        pcols = [f"mc_{body}_{a}" for a in "xyz"]
+        qcols = [f"mc_{body}_q{a}" for a in "wxyz"]
+        if not self.has(*pcols, *qcols):
+            return None
+        return self.frames[pcols].to_numpy(float), self.frames[qcols].to_numpy(float)
+
+    @property
+    def calibration_mask(self) -> NDArray[np.bool_]:
+        """Valid frames of the straight calibration window, shape (frames,)."""
+        return self.valid & (self.t <= self.meta.calibration.straight_until)
+
+    @classmethod
+    def from_frames(
+        cls,
+        meta: Meta,
+        frames: pd.DataFrame,
+        *,
+        skip_bad: bool = False,
+        source: str = "<memory>",
+    ) -> Recording:
+        """Validate a frame table against ``meta`` and build a recording.
+
+        Parameters
+        ----------
+        meta : Meta
+        frames : pandas.DataFrame
+            Columns as in ``frames.csv``. Cells may be strings (as read); they are converted.
+        skip_bad : bool
+            Keep bad rows as invalid instead of raising on the first.
+        source : str
+            File name used in messages.
+        """
+        return _validate(meta, frames, skip_bad, source)
+
+
+def _validate(meta: Meta, raw: pd.DataFrame, skip_bad: bool, source: str) -> Recording:
+    n = meta.robot.n
+    columns = list(raw.columns)
+    required = ["t"] + [c for i in range(1, n + 1) for c in imu_columns(i)]
+    missing = [c for c in required if c not in columns]
+    if missing:
+        raise _err(
+            source,
+            f"missing column {missing[0]}"
+            + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""),
+        )
+    extra_imu = f"imu{n + 1}_qw"
+    if extra_imu in columns:
+        raise _err(source, f"has column {extra_imu} but meta.json declares {n} segments")
+    for seg_i, seg in enumerate(meta.robot.segments, start=1):
+        for tnd in seg.tendons:
+            if tnd.column not in columns:
+                raise _err(
+                    source,
+                    f"missing column {tnd.column} (a tendon of segment {seg_i} in meta.json)",
+                )
+    if len(raw) == 0:
+        raise _err(source, "no frames")
+
+    frames = raw.copy()
+    bad: dict[int, BadRow] = {}  # 0-based row -> first problem
+
+    def mark(rows: NDArray[np.intp], column: str, reason_of) -> None:
+        for r in rows:
+            r = int(r)
+            if r not in bad:
+                bad[r] = BadRow(r + 1, column, reason_of(r))
+                if not skip_bad:
+                    raise _err(source, str(bad[r]))
+
+    # Non-numeric cells, column by column, first error in row order wins.
+    issues: list[tuple[int, str, str]] = []
+    for c in columns:
+        col = frames[c]
+        if pd.api.types.is_numeric_dtype(col):
+            continue
+        num = pd.to_numeric(col, errors="coerce")
+        txt = col.astype(str).str.strip()
+        blank = col.isna() | (txt == "")
+        wrong = np.flatnonzero((num.isna() & ~blank).to_numpy())
+        for r in wrong:
+            issues.append((int(r), c, f"not a number ({str(col.iloc[r])[:40]!r})"))
+        frames[c] = num
+    for r, c, reason in sorted(issues):
+        mark(np.array([r]), c, lambda _r, reason=reason: reason)
+
+    t = frames["t"].to_numpy(float)
+    mark(np.flatnonzero(~np.isfinite(t)), "t", lambda r: "missing or non-finite time")
+    quat = np.empty((len(frames), n, 4))
+    for i in range(1, n + 1):
+        cols = imu_columns(i)
+        qi = frames[cols].to_numpy(float)
+        nonfinite = ~np.isfinite(qi).all(axis=1)
+        for r in np.flatnonzero(nonfinite):
+            col = cols[int(np.flatnonzero(~np.isfinite(qi[r]))[0])]
+            mark(np.array([r]), col, lambda _r: "NaN or empty quaternion component")
+        norm = np.linalg.norm(qi, axis=1)
+        zero = np.isfinite(norm) & (norm < _MIN_QUAT_NORM)
+        mark(np.flatnonzero(zero), cols[0], lambda r: "zero quaternion")
+        with np.errstate(invalid="ignore", divide="ignore"):
+            quat[:, i - 1] = qi / norm[:, None]
+    # Strictly increasing time over the rows kept so far.
+    ok = np.array([r not in bad for r in range(len(frames))])
+    last = -np.inf
+    for r in np.flatnonzero(ok):
+        if t[r] <= last:
+            mark(
+                np.array([r]),
+                "t",
+                lambda _r, tr=t[r], lt=last: f"time {tr!r} is not after the previous {lt!r}",
+            )
+        else:
+            last = t[r]
+    valid = np.array([r not in bad for r in range(len(frames))])
+    quat[~valid] = np.nan
+
+    tv = t[valid]
+    if len(tv) >= 3:
+        dt = float(np.median(np.diff(tv)))
+        expected = 1.0 / meta.rate_hz
+        if abs(dt - expected) > _RATE_TOLERANCE * expected:
+            raise _err(
+                source,
+                f"column t: median frame interval {dt:.6g} s disagrees with meta.json rate_hz "
+                f"{meta.rate_hz:g} (expected {expected:.6g} s)",
+            )
+    if not np.any(tv <= meta.calibration.straight_until):
+        raise _err(
+            source,
+            f"no valid frame at t <= calibration.straight_until ({meta.calibration.straight_until} s) "
+            "in meta.json: nothing to calibrate from",
+        )
+    return Recording(
+        meta=meta,
+        t=t,
+        quat_wxyz=quat,
+        frames=frames,
+        valid=valid,
+        bad_rows=tuple(bad[r] for r in sorted(bad)),
+        source=source,
+    )
+
+
+def read_recording(path: str | Path, *, skip_bad: bool = False) -> Recording:
+    """Read and validate a ``pcc-recording/1`` folder.
+
+    Parameters
+    ----------
+    path : str or Path
+        The recording folder (holding ``meta.json`` and ``frames.csv``).
+    skip_bad : bool
+        Keep bad rows as invalid (NaN quaternions, ``valid = False``) and list them in
+        ``bad_rows`` instead of raising on the first.
+
+    Raises
+    ------
+    RecordingError
+        One line naming the file, row and column of the first problem.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise RecordingError(f"{path}: not a recording folder (expected meta.json and frames.csv)")
+    meta = read_meta(path)
+    csv = path / "frames.csv"
+    if not csv.exists():
+        raise RecordingError(f"{csv}: no such file")
+    try:
+        # Read every cell as text first would be slow on long recordings; pandas infers numeric
+        # columns and leaves the others as object, which _validate converts and checks.
+        raw = pd.read_csv(csv, skipinitialspace=True, low_memory=False)
+    except pd.errors.ParserError as e:
+        raise RecordingError(f"{csv}: malformed CSV ({str(e).strip().splitlines()[-1]})")
+    except pd.errors.EmptyDataError:
+        raise RecordingError(f"{csv}: empty file")
+    raw.columns = [str(c).strip() for c in raw.columns]
+    return _validate(meta, raw, skip_bad, str(csv))
+
+
+def write_recording(
+    path: str | Path, meta: Meta, frames: pd.DataFrame, float_format: str = "%.12g"
+) -> Path:
+    """Write ``meta.json`` and ``frames.csv`` into folder ``path`` (created if needed).
+
+    Parameters
+    ----------
+    path : str or Path
+        Recording folder.
+    meta : Meta
+    frames : pandas.DataFrame
+        Columns as in ``frames.csv``; ``t`` first is conventional.
+    float_format : str
+        printf format for floats (12 significant digits keep quaternions exact to ~1e-12).
+
+    Returns
+    -------
+    Path
+        The folder.
+    """
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    (path / "meta.json").write_text(json.dumps(meta.to_dict(), indent=2) + "\n")
+    frames.to_csv(path / "frames.csv", index=False, float_format=float_format)
+    return path
