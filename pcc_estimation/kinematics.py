@@ -54,7 +54,7 @@ Array = NDArray[np.float64]
 # Scalar helper functions of x (vectorised), all even and analytic at 0.
 # --------------------------------------------------------------------------------------------
 def _safe_div(num: Array, den: Array, small: Array) -> Array:
-    """``num / den`` where ``small`` is False, 0 where it is True (the caller supplies the series)."""
+    """``num / den`` where ``small`` is False, else 0 (the caller supplies the series)."""
     out = np.zeros(np.broadcast(num, den).shape)
     np.divide(num, den, out=out, where=~small)
     return out
@@ -392,7 +392,9 @@ def forward_kinematics(
     R_W_0: ArrayLike | None = None,
     p_W_0: ArrayLike | None = None,
 ) -> ChainPose:
-    """Chain forward kinematics: ``R_W_i = R_W_0 R(q_1)...R(q_i)``, ``p_W_i = p_W_{i-1} + R_W_{i-1} t(q_i)``.
+    """Chain forward kinematics (conventions.md, "Chain of n segments").
+
+    ``R_W_i = R_W_0 R(q_1)...R(q_i)`` and ``p_W_i = p_W_{i-1} + R_W_{i-1} t(q_i)``.
 
     Parameters
     ----------

@@ -291,7 +291,8 @@ def read_meta(path: str | Path) -> Meta:
     try:
         d = json.loads(path.read_text())
     except json.JSONDecodeError as e:
-        raise RecordingError(f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})")
+        where = f"line {e.lineno}, column {e.colno}"
+        raise RecordingError(f"{path}: not valid JSON ({where}: {e.msg})") from None
     return _parse_meta(d, str(path))
 
 
@@ -510,8 +511,8 @@ def _validate(meta: Meta, raw: pd.DataFrame, skip_bad: bool, source: str) -> Rec
     if not np.any(tv <= meta.calibration.straight_until):
         raise _err(
             source,
-            f"no valid frame at t <= calibration.straight_until ({meta.calibration.straight_until} s) "
-            "in meta.json: nothing to calibrate from",
+            f"no valid frame at t <= calibration.straight_until "
+            f"({meta.calibration.straight_until} s) in meta.json: nothing to calibrate from",
         )
     return Recording(
         meta=meta,
@@ -552,9 +553,9 @@ def read_recording(path: str | Path, *, skip_bad: bool = False) -> Recording:
         # columns and leaves the others as object, which _validate converts and checks.
         raw = pd.read_csv(csv, skipinitialspace=True, low_memory=False)
     except pd.errors.ParserError as e:
-        raise RecordingError(f"{csv}: malformed CSV ({str(e).strip().splitlines()[-1]})")
+        raise RecordingError(f"{csv}: malformed CSV ({str(e).strip().splitlines()[-1]})") from None
     except pd.errors.EmptyDataError:
-        raise RecordingError(f"{csv}: empty file")
+        raise RecordingError(f"{csv}: empty file") from None
     raw.columns = [str(c).strip() for c in raw.columns]
     return _validate(meta, raw, skip_bad, str(csv))
 
