@@ -42,10 +42,10 @@ __all__ = [
 
 E_Z = np.array([0.0, 0.0, 1.0])
 
-# Below this |x| the series (1-cos x)/x^2 etc. are used; their truncation error there is below
-# x^6/40320 ~ 1e-23 relative, far under double precision, and the exact forms are well conditioned
-# above it.
-_SERIES_BELOW = 1e-3
+# Below this |x| the series (1-cos x)/x^2 etc. are used: truncated after x^4, their error there is
+# below x^6/5040 ~ 2e-16 relative. Above it the exact forms lose at most ~1e-11 relative to
+# cancellation (the derivative forms, whose numerators vanish like x^3 and x^4).
+_SERIES_BELOW = 1e-2
 
 Array = NDArray[np.float64]
 
@@ -60,6 +60,11 @@ def _safe_div(num: Array, den: Array, small: Array) -> Array:
     return out
 
 
+def _one_minus_cos(x: Array) -> Array:
+    """``1 - cos x`` as ``2 sin^2(x/2)``, free of cancellation for small x."""
+    return 2.0 * np.sin(0.5 * x) ** 2
+
+
 def _sinc(x: Array) -> Array:
     """``sin(x) / x``."""
     x2 = x * x
@@ -71,7 +76,9 @@ def _cosc(x: Array) -> Array:
     """``(1 - cos x) / x^2``."""
     x2 = x * x
     small = np.abs(x) < _SERIES_BELOW
-    return np.where(small, 0.5 - x2 / 24.0 + x2 * x2 / 720.0, _safe_div(1.0 - np.cos(x), x2, small))
+    return np.where(
+        small, 0.5 - x2 / 24.0 + x2 * x2 / 720.0, _safe_div(_one_minus_cos(x), x2, small)
+    )
 
 
 def _dsinc_over_x(x: Array) -> Array:
@@ -86,7 +93,7 @@ def _dcosc_over_x(x: Array) -> Array:
     """``(d/dx cosc(x)) / x = (x sin x - 2 (1 - cos x)) / x^4``."""
     x2 = x * x
     small = np.abs(x) < _SERIES_BELOW
-    exact = _safe_div(x * np.sin(x) - 2.0 * (1.0 - np.cos(x)), x2 * x2, small)
+    exact = _safe_div(x * np.sin(x) - 2.0 * _one_minus_cos(x), x2 * x2, small)
     return np.where(small, -1.0 / 12.0 + x2 / 180.0 - x2 * x2 / 6720.0, exact)
 
 

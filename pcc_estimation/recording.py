@@ -381,12 +381,22 @@ class Recording:
 
     def mc_pose(self, body: str) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """Motion-capture pose of ``body`` (``base``, ``seg1``..): positions (frames, 3), m, and
-        ``quat_wxyz`` (frames, 4); NaN where occluded. None if the columns are absent."""
+        unit ``quat_wxyz`` (frames, 4); NaN where occluded (blank or zero quaternion). None if the
+        columns are absent."""
         pcols = [f"mc_{body}_{a}" for a in "xyz"]
         qcols = [f"mc_{body}_q{a}" for a in "wxyz"]
         if not self.has(*pcols, *qcols):
             return None
-        return self.frames[pcols].to_numpy(float), self.frames[qcols].to_numpy(float)
+        p = self.frames[pcols].to_numpy(float, copy=True)
+        quat = self.frames[qcols].to_numpy(float)
+        norm = np.linalg.norm(quat, axis=1)
+        # Exporters write zeros or blanks when a body is lost: both become NaN (occluded).
+        lost = ~np.isfinite(norm) | (norm < _MIN_QUAT_NORM)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            quat = quat / norm[:, None]
+        quat[lost] = np.nan
+        p[lost] = np.nan
+        return p, quat
 
     @property
     def calibration_mask(self) -> NDArray[np.bool_]:

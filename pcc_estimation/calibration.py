@@ -1,0 +1,168 @@
+"""Straight-window calibration (seed section V-B, conventions.md "Calibration").
+
+In the window ``t <= straight_until`` the robot is straight and drift-free, so IMU i truly has
+orientation ``R_W_0 R_mount_i``. Its reports ``R~_i`` are in its own heading reference (magnetic
+north as that sensor sees it); the left alignment
+
+    A_i = R_W_0 R_mount_i mean(R~_i)^T
+
+maps every later report into W: ``R~_W_imu_i(t) = A_i R~_i(t)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+from .kinematics import quat_wxyz_to_matrix
+from .recording import Recording, RecordingError, RobotSpec
+
+__all__ = ["Calibration", "calibrate", "calibrate_window", "mean_rotation"]
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """Everything an estimator needs to turn raw reports into world-frame IMU orientations.
+
+    Attributes
+    ----------
+    R_W_0 : ndarray, shape (3, 3)
+        Base orientation.
+    R_mount : ndarray, shape (n, 3, 3)
+        Board mountings ``R_Si_imu`` (``Si`` the frame at the IMU's arc fraction).
+    imu_s : ndarray, shape (n,)
+        IMU arc fractions.
+    lengths : ndarray, shape (n,)
+        Segment lengths, m.
+    A : ndarray, shape (n, 3, 3)
+        Left alignments ``A_i`` (IMU i's own reference into W).
+    spread_deg : ndarray, shape (n,)
+        RMS angle of the window's reports about their mean, deg: a quality figure (a robot that
+        moved during the "straight" window shows up here).
+    frames : int
+        Number of frames the window held.
+    """
+
+    R_W_0: NDArray[np.float64]
+    R_mount: NDArray[np.float64]
+    imu_s: NDArray[np.float64]
+    lengths: NDArray[np.float64]
+    A: NDArray[np.float64]
+    spread_deg: NDArray[np.float64]
+    frames: int
+
+    @property
+    def n(self) -> int:
+        """Number of segments."""
+        return len(self.lengths)
+
+    def world_orientations(self, R_report: ArrayLike) -> NDArray[np.float64]:
+        """Apply the alignment: ``A_i R~_i``.
+
+        Parameters
+        ----------
+        R_report : array_like, shape (..., n, 3, 3)
+            Raw reported orientations.
+
+        Returns
+        -------
+        ndarray, shape (..., n, 3, 3)
+            Drifting orientations in W, ``R~_W_imu_i``.
+        """
+        return self.A @ np.asarray(R_report, dtype=float)
+
+
+def mean_rotation(R: ArrayLike) -> tuple[NDArray[np.float64], float]:
+    """Chordal L2 mean of rotations (scipy's ``Rotation.mean``) and the RMS spread about it.
+
+    Parameters
+    ----------
+    R : array_like, shape (k, 3, 3)
+
+    Returns
+    -------
+    mean : ndarray, shape (3, 3)
+    spread_deg : float
+        RMS geodesic angle of the samples from the mean, deg.
+    """
+    rot = Rotation.from_matrix(np.asarray(R, dtype=float))
+    mean = rot.mean()
+    spread = np.sqrt(np.mean((mean.inv() * rot).magnitude() ** 2))
+    return mean.as_matrix(), float(np.degrees(spread))
+
+
+def calibrate_window(
+    quat_wxyz: ArrayLike, robot: RobotSpec, R_W_0: ArrayLike | None = None
+) -> Calibration:
+    """Calibrate from reports taken while the robot is straight and drift-free.
+
+    Parameters
+    ----------
+    quat_wxyz : array_like, shape (k, n, 4)
+        Raw reports of the window (any norm and hemisphere).
+    robot : RobotSpec
+        Geometry (lengths, IMU placement and mounting, base orientation).
+    R_W_0 : array_like, shape (3, 3), optional
+        Base orientation to use instead of the declared one (e.g. from motion capture).
+
+    Returns
+    -------
+    Calibration
+    """
+    quat_wxyz = np.asarray(quat_wxyz, dtype=float)
+    if quat_wxyz.ndim != 3 or quat_wxyz.shape[1:] != (robot.n, 4):
+        raise ValueError(f"expected (frames, {robot.n}, 4) quaternions, got {quat_wxyz.shape}")
+    if len(quat_wxyz) == 0:
+        raise ValueError("empty calibration window")
+    R0 = robot.R_W_0 if R_W_0 is None else np.asarray(R_W_0, dtype=float)
+    R_mount = robot.R_mount
+    A = np.empty((robot.n, 3, 3))
+    spread = np.empty(robot.n)
+    for i in range(robot.n):
+        mean, spread[i] = mean_rotation(quat_wxyz_to_matrix(quat_wxyz[:, i]))
+        A[i] = R0 @ R_mount[i] @ mean.T
+    return Calibration(
+        R_W_0=R0,
+        R_mount=R_mount,
+        imu_s=robot.imu_s,
+        lengths=robot.lengths,
+        A=A,
+        spread_deg=spread,
+        frames=len(quat_wxyz),
+    )
+
+
+def calibrate(recording: Recording, *, use_mocap_base: bool = False) -> Calibration:
+    """Calibrate a recording from its straight window (``calibration.straight_until``).
+
+    Parameters
+    ----------
+    recording : Recording
+    use_mocap_base : bool
+        Take ``R_W_0`` from the mean ``mc_base`` orientation over the same window instead of
+        ``meta.json``'s ``base_orientation_wxyz``.
+
+    Returns
+    -------
+    Calibration
+    """
+    mask = recording.calibration_mask
+    R_W_0 = None
+    if use_mocap_base:
+        pose = recording.mc_pose("base")
+        if pose is None:
+            raise RecordingError(
+                f"{recording.source}: --mocap-base needs mc_base_qw..qz columns, none found"
+            )
+        q = pose[1][mask]
+        q = q[np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 1e-6)]
+        if len(q) == 0:
+            raise RecordingError(
+                f"{recording.source}: column mc_base_qw: no valid motion-capture base pose "
+                "in the calibration window"
+            )
+        R_W_0, _ = mean_rotation(quat_wxyz_to_matrix(q))
+    return calibrate_window(recording.quat_wxyz[mask], recording.robot, R_W_0)

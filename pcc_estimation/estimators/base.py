@@ -1,0 +1,244 @@
+"""The one interface every estimator implements.
+
+An estimator is calibrated with :meth:`Estimator.reset`, fed frames one at a time with
+:meth:`Estimator.step` (live use), or given a whole recording with :meth:`Estimator.run`
+(offline; estimators may override it with a vectorised batch that gives the same numbers).
+Its state is a frozen dataclass in :attr:`Estimator.state`, replaced (never mutated) by each
+step, so a caller can snapshot it and restore it with :meth:`Estimator.restore`.
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from ..calibration import Calibration, calibrate
+from ..kinematics import forward_kinematics, quat_wxyz_to_matrix
+from ..recording import Recording
+
+__all__ = ["Frame", "Estimate", "Estimator", "estimate_columns", "frames_of"]
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One frame of raw IMU reports.
+
+    Attributes
+    ----------
+    t : float
+        Time, s.
+    quat_wxyz : ndarray, shape (n, 4)
+        Orientation each IMU reports in its own reference (uncalibrated, any norm).
+    valid : bool
+        False for a frame the reader rejected; estimators then keep their state and return NaN.
+    """
+
+    t: float
+    quat_wxyz: NDArray[np.float64]
+    valid: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """What an estimator says about one frame.
+
+    Attributes
+    ----------
+    t : float
+        s.
+    q : ndarray, shape (n, 2)
+        ``(dx, dy)`` per segment, rad.
+    drift : ndarray, shape (n,)
+        Drift angle per IMU about gravity, rad (zeros for drift-blind estimators).
+    tip : ndarray, shape (3,)
+        Last segment tip in W, m.
+    q_std, drift_std : ndarray or None
+        Marginal standard deviations where the estimator has them, rad.
+    lengths : ndarray, shape (n,), or None
+        Estimated segment lengths, m, where the estimator has them.
+    diagnostics : mapping of str to float
+        Estimator-specific per-frame figures (observability, iterations, ...), by column name.
+    valid : bool
+        False when the frame was invalid (all values NaN).
+    """
+
+    t: float
+    q: NDArray[np.float64]
+    drift: NDArray[np.float64]
+    tip: NDArray[np.float64]
+    q_std: NDArray[np.float64] | None = None
+    drift_std: NDArray[np.float64] | None = None
+    lengths: NDArray[np.float64] | None = None
+    diagnostics: Mapping[str, float] = field(default_factory=dict)
+    valid: bool = True
+
+    def row(self) -> dict[str, float]:
+        """Flat estimate-format row (recording-format.md, "Estimates")."""
+        n = len(self.q)
+        out: dict[str, float] = {"t": self.t}
+        for i in range(n):
+            out[f"seg{i + 1}_dx"] = self.q[i, 0]
+            out[f"seg{i + 1}_dy"] = self.q[i, 1]
+        for i in range(n):
+            out[f"imu{i + 1}_drift"] = self.drift[i]
+        out["tip_x"], out["tip_y"], out["tip_z"] = self.tip
+        if self.q_std is not None:
+            for i in range(n):
+                out[f"seg{i + 1}_dx_std"] = self.q_std[i, 0]
+                out[f"seg{i + 1}_dy_std"] = self.q_std[i, 1]
+        if self.drift_std is not None:
+            for i in range(n):
+                out[f"imu{i + 1}_drift_std"] = self.drift_std[i]
+        if self.lengths is not None:
+            for i in range(n):
+                out[f"seg{i + 1}_length"] = self.lengths[i]
+        out.update(self.diagnostics)
+        out["valid"] = float(self.valid)
+        return out
+
+
+def estimate_columns(n: int) -> list[str]:
+    """The required estimate-format columns for n segments, in order."""
+    cols = ["t"]
+    cols += [f"seg{i}_d{a}" for i in range(1, n + 1) for a in "xy"]
+    cols += [f"imu{i}_drift" for i in range(1, n + 1)]
+    return cols + ["tip_x", "tip_y", "tip_z"]
+
+
+def frames_of(recording: Recording) -> Iterator[Frame]:
+    """The recording's frames in order, as :class:`Frame` objects."""
+    for k in range(len(recording)):
+        yield Frame(float(recording.t[k]), recording.quat_wxyz[k], bool(recording.valid[k]))
+
+
+class Estimator(ABC):
+    """Base class of all estimators.
+
+    Subclasses set :attr:`name`, a parameter dataclass type :attr:`Params`, and implement
+    :meth:`_initial_state` and :meth:`_step`. ``_step`` gets world-frame drifting IMU
+    orientations (the calibration already applied) and the current state, and returns the new
+    state and the estimate; it must not mutate anything.
+    """
+
+    name: ClassVar[str] = ""
+    #: One-paragraph statement of the model assumptions, shown in ``--help``.
+    assumptions: ClassVar[str] = ""
+    Params: ClassVar[type] = type(None)
+
+    def __init__(self, params: Any = None) -> None:
+        self.params = self.Params() if params is None else params
+        self._calibration: Calibration | None = None
+        self._state: Any = None
+
+    # -- state ---------------------------------------------------------------------------
+    @property
+    def calibration(self) -> Calibration:
+        """The calibration set by :meth:`reset`."""
+        if self._calibration is None:
+            raise RuntimeError(f"{self.name}: call reset(calibration) before step()")
+        return self._calibration
+
+    @property
+    def state(self) -> Any:
+        """Current state (a frozen dataclass); pass it to :meth:`restore` to go back to it."""
+        return self._state
+
+    def restore(self, state: Any) -> None:
+        """Continue from a state previously read from :attr:`state`."""
+        self._state = state
+
+    def reset(self, calibration: Calibration) -> None:
+        """Start over with a calibration: the robot straight and drift zero."""
+        self._calibration = calibration
+        self._state = self._initial_state(calibration)
+
+    # -- estimation ----------------------------------------------------------------------
+    def step(self, frame: Frame) -> Estimate:
+        """Estimate one frame and advance the state."""
+        cal = self.calibration
+        if not frame.valid or not np.all(np.isfinite(frame.quat_wxyz)):
+            return self._invalid(frame.t)
+        R_W_imu = cal.world_orientations(quat_wxyz_to_matrix(frame.quat_wxyz))
+        self._state, est = self._step(self._state, frame.t, R_W_imu)
+        return est
+
+    def run(
+        self,
+        recording: Recording,
+        calibration: Calibration | None = None,
+        progress: bool = False,
+    ) -> pd.DataFrame:
+        """Estimate every frame of a recording (resets first), one row per input frame.
+
+        Parameters
+        ----------
+        recording : Recording
+        calibration : Calibration, optional
+            Default: :func:`calibrate` on the recording's straight window.
+        progress : bool
+            Show a progress bar.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Estimate format (recording-format.md), same ``t`` as the input; invalid rows NaN.
+        """
+        self.reset(calibrate(recording) if calibration is None else calibration)
+        frames = frames_of(recording)
+        if progress:
+            from tqdm import tqdm
+
+            frames = tqdm(frames, total=len(recording), desc=self.name, unit="frame")
+        return pd.DataFrame([self.step(f).row() for f in frames])
+
+    def timed_run(
+        self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
+    ) -> tuple[pd.DataFrame, float]:
+        """:meth:`run` and its wall time in seconds (calibration excluded)."""
+        cal = calibrate(recording) if calibration is None else calibration
+        t0 = time.perf_counter()
+        df = self.run(recording, cal, progress)
+        return df, time.perf_counter() - t0
+
+    @abstractmethod
+    def _initial_state(self, calibration: Calibration) -> Any:
+        """State at calibration (straight, zero drift)."""
+
+    @abstractmethod
+    def _step(self, state: Any, t: float, R_W_imu: NDArray[np.float64]) -> tuple[Any, Estimate]:
+        """One frame: ``R_W_imu`` (n, 3, 3) calibrated drifting orientations."""
+
+    # -- helpers -------------------------------------------------------------------------
+    def _invalid(self, t: float) -> Estimate:
+        n = self.calibration.n
+        nan = np.full((n, 2), np.nan)
+        diag = {k: np.nan for k in self.diagnostic_columns()}
+        return Estimate(
+            t,
+            nan,
+            np.full(n, np.nan),
+            np.full(3, np.nan),
+            q_std=nan if self.has_std else None,
+            drift_std=np.full(n, np.nan) if self.has_std else None,
+            diagnostics=diag,
+            valid=False,
+        )
+
+    #: Whether estimates carry ``*_std`` columns.
+    has_std: ClassVar[bool] = False
+
+    def diagnostic_columns(self) -> list[str]:
+        """Names of the per-frame diagnostic columns this estimator writes."""
+        return []
+
+    def tip(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Tip position in W for configurations ``q`` (..., n, 2), m."""
+        cal = self.calibration
+        return forward_kinematics(q, cal.lengths, cal.R_W_0).tip

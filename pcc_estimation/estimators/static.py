@@ -1,0 +1,536 @@
+"""Static (one frame at a time) estimators, base to tip: baseline, reference and closed form.
+
+All three walk the chain from the base: with ``R_W_{i-1}`` known from the segments already solved,
+the relative reading of IMU i is (conventions.md, "Per-segment inverse kinematics")
+
+    M_i = R_W_{i-1}^T R~_W_imu_i R_mount_i^T = Exp(theta_i g_i) R(s_i q_i),   g_i = R_W_{i-1}^T e_z
+
+and each estimator solves this one 3x3 equation for ``q_i`` (and the drift ``theta_i``) its own way.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..calibration import Calibration, calibrate
+from ..kinematics import rotation_to_q, segment_rotation, skew
+from ..recording import Recording
+from .base import Estimate, Estimator
+
+__all__ = [
+    "baseline_q",
+    "closed_form_roots",
+    "remove_drift",
+    "BaselineEstimator",
+    "ReferenceParams",
+    "reference_solve",
+    "ReferenceEstimator",
+    "ClosedFormParams",
+    "ClosedFormEstimator",
+]
+
+Array = NDArray[np.float64]
+_I3 = np.eye(3)
+
+
+def _wrap(a: Array | float) -> Array | float:
+    """Angle wrapped to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _relative_readings(R_W_prev: Array, R_W_imu: Array, R_mount: Array) -> tuple[Array, Array]:
+    """``M = R_W_prev^T R_W_imu R_mount^T`` and ``g = R_W_prev^T e_z``, batched (..., 3, 3)."""
+    Rt = np.swapaxes(R_W_prev, -1, -2)
+    return Rt @ R_W_imu @ R_mount.T, Rt[..., :, 2]
+
+
+# --------------------------------------------------------------------------------------------
+# Baseline: seed ref [10], eq. 7 (no drift model)
+# --------------------------------------------------------------------------------------------
+def baseline_q(M: Array, s: float | Array = 1.0) -> Array:
+    """Seed eq. 7 in this convention: ``q`` from a relative rotation, drift ignored.
+
+    ``b = arccos(M[2,2])``, ``dx = (M[0,2] - M[2,0]) / 2 * b / sin b``,
+    ``dy = (M[1,2] - M[2,1]) / 2 * b / sin b`` (0-based indices), divided by ``s``.
+
+    Parameters
+    ----------
+    M : ndarray, shape (..., 3, 3)
+        Relative reading ``R_W_{i-1}^T R~_W_imu_i R_mount_i^T``.
+    s : float or ndarray, shape (...)
+        IMU arc fraction.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+        ``(dx, dy)``, rad.
+    """
+    b = np.arccos(np.clip(M[..., 2, 2], -1.0, 1.0))
+    # b / sin(b), analytic at b = 0
+    f = np.where(b < 1e-4, 1.0 + b * b / 6.0, b / np.where(b < 1e-4, 1.0, np.sin(b)))
+    dx = 0.5 * (M[..., 0, 2] - M[..., 2, 0]) * f
+    dy = 0.5 * (M[..., 1, 2] - M[..., 2, 1]) * f
+    return np.stack([dx, dy], axis=-1) / np.asarray(s, dtype=float)[..., None]
+
+
+@dataclass(frozen=True)
+class ChainState:
+    """State of a static estimator: the last valid estimate (used for continuity only)."""
+
+    q: Array  # (n, 2), rad
+    drift: Array  # (n,), rad
+
+
+class _ChainEstimator(Estimator):
+    """Common base-to-tip walk; subclasses solve one segment in :meth:`_solve`."""
+
+    def _initial_state(self, calibration: Calibration) -> ChainState:
+        n = calibration.n
+        return ChainState(np.zeros((n, 2)), np.zeros(n))
+
+    def _solve(
+        self, M: Array, g: Array, s: float, i: int, state: ChainState
+    ) -> tuple[Array, float, dict[str, float]]:
+        raise NotImplementedError
+
+    def _step(self, state: ChainState, t: float, R_W_imu: Array) -> tuple[ChainState, Estimate]:
+        cal = self.calibration
+        n = cal.n
+        q = np.empty((n, 2))
+        drift = np.empty(n)
+        diag: dict[str, float] = {}
+        R_prev = cal.R_W_0
+        for i in range(n):
+            M = R_prev.T @ R_W_imu[i] @ cal.R_mount[i].T
+            g = R_prev[2, :]  # R_prev^T e_z
+            q[i], drift[i], d = self._solve(M, g, float(cal.imu_s[i]), i, state)
+            diag.update(d)
+            R_prev = R_prev @ segment_rotation(q[i])
+        new = ChainState(q, drift)
+        return new, Estimate(t, q, drift, self.tip(q), diagnostics=diag)
+
+
+class BaselineEstimator(_ChainEstimator):
+    """Drift-blind baseline (seed ref [10], eq. 7).
+
+    Assumes the IMUs do not drift: each relative reading is taken as a pure PCC bend and
+    projected with eq. 7. Any heading drift shows up as shape error that grows with drift and
+    bending (the seed's Fig. 6: about ``0.6 |q|`` for its drift levels).
+    """
+
+    name = "baseline"
+    assumptions = (
+        "No drift model: relative IMU readings are taken as pure PCC bends (seed eq. 7). "
+        "Heading drift becomes shape error."
+    )
+
+    def _solve(self, M, g, s, i, state):
+        return baseline_q(M, s), 0.0, {}
+
+    def run(
+        self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
+    ):
+        """Vectorised over frames; same numbers as stepping frame by frame."""
+        cal = calibrate(recording) if calibration is None else calibration
+        self.reset(cal)
+        R_W_imu, ok = _world_orientations(recording, cal)
+        F, n = len(recording), cal.n
+        q = np.full((F, n, 2), np.nan)
+        R_prev = np.broadcast_to(cal.R_W_0, (ok.sum(), 3, 3))
+        for i in range(n):
+            M, _ = _relative_readings(R_prev, R_W_imu[ok, i], cal.R_mount[i])
+            q[ok, i] = baseline_q(M, cal.imu_s[i])
+            R_prev = R_prev @ segment_rotation(q[ok, i])
+        drift = np.where(ok[:, None], 0.0, np.full((F, n), np.nan))
+        if ok.any():
+            self._state = ChainState(q[ok][-1].copy(), np.zeros(n))
+        return _frame_table(recording, cal, q, drift, {})
+
+
+# --------------------------------------------------------------------------------------------
+# Reference: seed Algorithm 1 (Gauss-Newton on [dx, dy, theta], gain 0.5)
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ReferenceParams:
+    """Parameters of the seed's Algorithm 1."""
+
+    gain: float = 0.5  # step gain alpha of seed eq. 10
+    tol: float = 1e-9  # stop when the residual norm |Delta R| (Frobenius) falls below this
+    step_tol: float = 1e-10  # ... or when the update |Delta q| (rad) falls below this
+    max_iter: int = 100  # iteration cap; reaching it is reported as non-convergence
+
+
+def _seg_rotation_and_jacobian(dx: float, dy: float, s: float) -> tuple[Array, Array, Array]:
+    """Lean ``R(s q)`` and ``d R(s q) / d dx``, ``/ d dy`` for the Gauss-Newton hot loop.
+
+    Written out from the conventions.md matrix with ``u = s dx``, ``v = s dy`` and the analytic
+    ``sinc`` and ``cosc`` (series near ``D = 0``), so each call builds three arrays and no more.
+    """
+    u, v = s * dx, s * dy
+    d2 = u * u + v * v
+    if d2 < 1e-4:  # D < 1e-2: series, as in kinematics
+        S = 1.0 - d2 / 6.0 + d2 * d2 / 120.0
+        Cc = 0.5 - d2 / 24.0 + d2 * d2 / 720.0
+        dS = -1.0 / 3.0 + d2 / 30.0 - d2 * d2 / 840.0
+        dC = -1.0 / 12.0 + d2 / 180.0 - d2 * d2 / 6720.0
+        c = 1.0 - d2 * Cc
+    else:
+        D = math.sqrt(d2)
+        sn, c = math.sin(D), math.cos(D)
+        S = sn / D
+        omc = 2.0 * math.sin(0.5 * D) ** 2  # 1 - cos D without cancellation
+        Cc = omc / d2
+        dS = (D * c - sn) / (d2 * D)
+        dC = (D * sn - 2.0 * omc) / (d2 * d2)
+    uv = u * v
+    R = np.array(
+        [
+            [1.0 - u * u * Cc, -uv * Cc, u * S],
+            [-uv * Cc, 1.0 - v * v * Cc, v * S],
+            [-u * S, -v * S, c],
+        ]
+    )
+    Su, Sv, Cu, Cv = dS * u, dS * v, dC * u, dC * v
+    a = s * (-v * Cc - uv * Cu)
+    Ru = np.array(
+        [
+            [s * (-2.0 * u * Cc - u * u * Cu), a, s * (S + u * Su)],
+            [a, -s * v * v * Cu, s * v * Su],
+            [-s * (S + u * Su), -s * v * Su, -s * S * u],
+        ]
+    )
+    b = s * (-u * Cc - uv * Cv)
+    Rv = np.array(
+        [
+            [-s * u * u * Cv, b, s * u * Sv],
+            [b, s * (-2.0 * v * Cc - v * v * Cv), s * (S + v * Sv)],
+            [-s * u * Sv, -s * (S + v * Sv), -s * S * v],
+        ]
+    )
+    return R, Ru, Rv
+
+
+def _solve_sym3(A: list[list[float]], b: list[float]) -> tuple[float, float, float]:
+    """Solve a 3x3 symmetric system by cofactors (scalar code: numpy's LAPACK call costs more
+    than the arithmetic at this size). Singular systems give inf/NaN, caught by the caller."""
+    (a, b_, c), (_, d, e), (_, _, f) = A
+    c00 = d * f - e * e
+    c01 = c * e - b_ * f
+    c02 = b_ * e - c * d
+    det = a * c00 + b_ * c01 + c * c02
+    if det == 0.0:
+        return math.nan, math.nan, math.nan
+    c11 = a * f - c * c
+    c12 = b_ * c - a * e
+    c22 = a * d - b_ * b_
+    x, y, z = b
+    return (
+        (c00 * x + c01 * y + c02 * z) / det,
+        (c01 * x + c11 * y + c12 * z) / det,
+        (c02 * x + c12 * y + c22 * z) / det,
+    )
+
+
+def reference_solve(
+    M: Array, g: Array, s: float, params: ReferenceParams
+) -> tuple[Array, float, int, float, bool]:
+    """Seed Algorithm 1 for one segment.
+
+    Gauss-Newton on ``x = [dx, dy, theta]`` minimising the vectorised displacement from the
+    manifold ``Delta R = M - Exp(theta g) R(s q)`` (seed eq. 9, drift written on the left as in
+    conventions.md), from the eq. 7 start and ``theta = 0``, with ``x <- x + alpha J^+ Delta R``
+    (eq. 10; ``J`` the 9x3 Jacobian of the model, eq. 8). The printed algorithm's two slips are
+    fixed as conventions.md says: it stops on the residual norm (or a vanishing step), not on
+    ``|dx|``, and it uses the left pseudo-inverse ``(J^T J)^-1 J^T``, not ``J^T (J J^T)^-1``.
+    The printed update subtracts ``Delta q``; with ``Delta R`` = measurement minus model (eq. 9)
+    descent adds it, which is what is done here.
+
+    Parameters
+    ----------
+    M : ndarray, shape (3, 3)
+        Relative reading.
+    g : ndarray, shape (3,)
+        Gravity axis in the segment base frame (unit).
+    s : float
+        IMU arc fraction.
+    params : ReferenceParams
+
+    Returns
+    -------
+    q : ndarray, shape (2,)
+        rad.
+    theta : float
+        Drift, rad.
+    iterations : int
+    residual : float
+        Final ``|Delta R|`` (Frobenius).
+    converged : bool
+        False if the iteration cap was reached.
+    """
+    q0 = baseline_q(M, s)
+    dx, dy, th = float(q0[0]), float(q0[1]), 0.0
+    G = skew(g)
+    gg = np.outer(g, g)
+    P = _I3 - gg
+    converged = False
+    it = 0
+    res = math.inf
+    J = np.empty((3, 9))
+    # |M - Exp(theta g) R| = |Exp(-theta g) M - R| (rotations are isometries), and in that frame
+    # the theta column of the Jacobian is [g]x R: so each iteration needs one rotation of M.
+    for it in range(1, params.max_iter + 1):  # noqa: B007 (it is reported)
+        c, sn = math.cos(th), math.sin(th)
+        Dt_M = (c * P - sn * G + gg) @ M  # Exp(-theta g) M
+        R, Ru, Rv = _seg_rotation_and_jacobian(dx, dy, s)
+        r = (Dt_M - R).reshape(9)
+        res = math.sqrt(float(r @ r))
+        if res <= params.tol:
+            converged = True
+            break
+        J[0] = Ru.reshape(9)
+        J[1] = Rv.reshape(9)
+        J[2] = (G @ R).reshape(9)
+        e0, e1, e2 = _solve_sym3((J @ J.T).tolist(), (J @ r).tolist())
+        k = params.gain
+        dx += k * e0
+        dy += k * e1
+        th += k * e2
+        if k * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) <= params.step_tol:
+            converged = True
+            break
+    return np.array([dx, dy]), th, it, res, converged
+
+
+class ReferenceEstimator(_ChainEstimator):
+    """The seed's Algorithm 1: drift-aware manifold projection by Gauss-Newton, base to tip.
+
+    Assumes PCC segments without torsion and IMU drift purely about gravity, and nothing about
+    time: every frame and segment starts afresh from eq. 7 and ``theta = 0``. The gravity axis in
+    the segment base frame comes from the already-corrected chain (exact, conventions.md) rather
+    than the seed's eq. 4 previous-step estimate. Writes per segment ``seg{i}_iterations``,
+    ``seg{i}_residual`` and ``seg{i}_converged`` (0 where the iteration cap was hit).
+    """
+
+    name = "reference"
+    assumptions = (
+        "PCC without torsion; drift only about gravity; each frame solved afresh (seed "
+        "Algorithm 1, Gauss-Newton, gain 0.5). Non-convergence is reported per segment."
+    )
+    Params = ReferenceParams
+
+    def diagnostic_columns(self) -> list[str]:
+        n = self.calibration.n
+        return [
+            f"seg{i}_{k}" for i in range(1, n + 1) for k in ("iterations", "residual", "converged")
+        ]
+
+    def _solve(self, M, g, s, i, state):
+        q, th, it, res, ok = reference_solve(M, g, s, self.params)
+        k = f"seg{i + 1}_"
+        return q, th, {k + "iterations": it, k + "residual": res, k + "converged": float(ok)}
+
+
+# --------------------------------------------------------------------------------------------
+# Closed form (conventions.md): exact one-step solution
+# --------------------------------------------------------------------------------------------
+def closed_form_roots(M: Array, g: Array) -> tuple[Array, Array, Array]:
+    """Both drift angles that make ``N(theta) = Exp(-theta g) M`` torsion free.
+
+    Torsion free means ``N[1,0] = N[0,1]``; with
+    ``Exp(-theta g) = cos(theta) (I - g g^T) - sin(theta) [g]x + g g^T`` this is
+    ``A cos(theta) + B sin(theta) + C = 0``, where ``A, B, C`` are the ``[1,0] - [0,1]`` entries of
+    ``M - g g^T M``, ``-[g]x M`` and ``g g^T M``.
+
+    Parameters
+    ----------
+    M : ndarray, shape (..., 3, 3)
+        Relative readings.
+    g : ndarray, shape (..., 3)
+        Unit gravity axes in the segment base frames.
+
+    Returns
+    -------
+    root1, root2 : ndarray, shape (...)
+        ``atan2(B, A) +/- arccos(-C / hypot(A, B))`` (argument clipped for noise), rad.
+    observability : ndarray, shape (...)
+        ``hypot(A, B) / 2`` in [0, 1]: 1 when gravity lies along the segment (drift is pure
+        torsion, fully visible), 0 when it lies in the bending plane's normal set (drift looks like
+        bending: unobservable from one frame).
+    """
+    gM = np.einsum("...i,...ij->...j", g, M)  # g^T M, (..., 3)
+    ggM = g[..., :, None] * gM[..., None, :]
+    GM = skew(g) @ M
+
+    def tau(X: Array) -> Array:
+        return X[..., 1, 0] - X[..., 0, 1]
+
+    C = tau(ggM)
+    A = tau(M) - C
+    B = -tau(GM)
+    h = np.hypot(A, B)
+    phi = np.arctan2(B, A)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        delta = np.arccos(np.clip(np.where(h > 0, -C / h, 1.0), -1.0, 1.0))
+    return phi + delta, phi - delta, 0.5 * h
+
+
+def remove_drift(M: Array, g: Array, theta: Array) -> Array:
+    """``N = Exp(-theta g) M``, batched: (..., 3, 3), (..., 3), (...) -> (..., 3, 3)."""
+    theta = np.asarray(theta, dtype=float)
+    c, s = np.cos(theta)[..., None, None], np.sin(theta)[..., None, None]
+    gg = g[..., :, None] * g[..., None, :]
+    D = c * (_I3 - gg) - s * skew(g) + gg
+    return D @ M
+
+
+@dataclass(frozen=True)
+class ClosedFormParams:
+    """Parameters of the closed-form estimator."""
+
+    # Below this observability (hypot(A, B) / 2, dimensionless in [0, 1]) the drift of that IMU is
+    # not re-estimated in this frame: the previous estimate is held (reported as imu{i}_held).
+    # At 0.3 deg orientation noise, 0.05 bounds the per-frame drift noise near 0.1 rad.
+    min_observability: float = 0.05
+    # Root gaps (deg) below this are reported as ambiguous (imu{i}_ambiguous), the two exact
+    # explanations of the reading being too close to tell apart on noise.
+    ambiguous_gap_deg: float = 10.0
+
+
+def _select_roots(
+    r1: Array, r2: Array, obs: Array, prev: float, min_obs: float
+) -> tuple[Array, Array]:
+    """Root nearest the previous estimate, frame after frame (continuity), unwrapped.
+
+    Returns the chosen drift per frame and a 0/1 "held" flag (observability too low: previous
+    value kept). Pure-Python scalar loop: the choice depends on the frame before.
+    """
+    out = np.empty(len(r1))
+    held = np.zeros(len(r1))
+    two_pi = 2.0 * math.pi
+    for k, (a, b, o) in enumerate(zip(r1.tolist(), r2.tolist(), obs.tolist(), strict=True)):
+        if not o >= min_obs:  # also catches NaN
+            out[k] = prev
+            held[k] = 1.0
+            continue
+        da = (a - prev + math.pi) % two_pi - math.pi
+        db = (b - prev + math.pi) % two_pi - math.pi
+        prev = prev + (da if abs(da) <= abs(db) else db)
+        out[k] = prev
+    return out, held
+
+
+class ClosedFormEstimator(_ChainEstimator):
+    """Exact one-step drift-aware solution (conventions.md, "Closed form"), base to tip.
+
+    Assumes PCC segments without torsion and IMU drift purely about gravity. Of the two drift
+    angles that explain a reading exactly, it keeps the one nearest the previous estimate (zero
+    at calibration). Where the drift is unobservable from one frame (observability below
+    ``min_observability``, e.g. a horizontal base near straight) it holds the previous drift.
+    Writes ``imu{i}_observability``, ``imu{i}_root_gap`` (rad), ``imu{i}_held`` and
+    ``imu{i}_ambiguous`` per frame. ``run`` is vectorised over frames (same numbers as ``step``).
+    """
+
+    name = "closed-form"
+    assumptions = (
+        "PCC without torsion; drift only about gravity; exact per-frame solution, root chosen "
+        "by continuity, drift held where unobservable (observability < min_observability)."
+    )
+    Params = ClosedFormParams
+
+    def diagnostic_columns(self) -> list[str]:
+        n = self.calibration.n
+        keys = ("observability", "root_gap", "held", "ambiguous")
+        return [f"imu{i}_{k}" for i in range(1, n + 1) for k in keys]
+
+    def _segment_batch(
+        self, M: Array, g: Array, s: float, prev: float
+    ) -> tuple[Array, Array, dict[str, Array]]:
+        r1, r2, obs = closed_form_roots(M, g)
+        theta, held = _select_roots(r1, r2, obs, prev, self.params.min_observability)
+        q, _ = rotation_to_q(remove_drift(M, g, theta), s)
+        gap = np.abs(_wrap(r1 - r2))
+        amb = (gap < np.radians(self.params.ambiguous_gap_deg)).astype(float)
+        return q, theta, {"observability": obs, "root_gap": gap, "held": held, "ambiguous": amb}
+
+    def _step(self, state: ChainState, t: float, R_W_imu: Array) -> tuple[ChainState, Estimate]:
+        q, drift, diag = self._chain(R_W_imu[None], state.drift)
+        new = replace(state, q=q[0], drift=drift[0])
+        d = {k: float(v[0]) for k, v in diag.items()}
+        return new, Estimate(t, q[0], drift[0], self.tip(q[0]), diagnostics=d)
+
+    def _chain(self, R_W_imu: Array, prev_drift: Array) -> tuple[Array, Array, dict[str, Array]]:
+        """Base to tip over a batch of frames (F, n, 3, 3) that follow each other in time."""
+        cal = self.calibration
+        F, n = R_W_imu.shape[0], cal.n
+        q = np.empty((F, n, 2))
+        drift = np.empty((F, n))
+        diag: dict[str, Array] = {}
+        R_prev = np.broadcast_to(cal.R_W_0, (F, 3, 3))
+        for i in range(n):
+            M, g = _relative_readings(R_prev, R_W_imu[:, i], cal.R_mount[i])
+            q[:, i], drift[:, i], d = self._segment_batch(M, g, float(cal.imu_s[i]), prev_drift[i])
+            for k, v in d.items():
+                diag[f"imu{i + 1}_{k}"] = v
+            R_prev = R_prev @ segment_rotation(q[:, i])
+        return q, drift, diag
+
+    def run(
+        self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
+    ):
+        """Vectorised over frames; same numbers as stepping frame by frame."""
+        cal = calibrate(recording) if calibration is None else calibration
+        self.reset(cal)
+        R_W_imu, ok = _world_orientations(recording, cal)
+        F, n = len(recording), cal.n
+        q = np.full((F, n, 2), np.nan)
+        drift = np.full((F, n), np.nan)
+        diag_full: dict[str, Array] = {}
+        if ok.any():
+            qv, dv, diag = self._chain(R_W_imu[ok], self._state.drift)
+            q[ok], drift[ok] = qv, dv
+            for k, v in diag.items():
+                col = np.full(F, np.nan)
+                col[ok] = v
+                diag_full[k] = col
+            self._state = ChainState(qv[-1].copy(), dv[-1].copy())
+        else:
+            diag_full = {k: np.full(F, np.nan) for k in self.diagnostic_columns()}
+        return _frame_table(recording, cal, q, drift, diag_full)
+
+
+# --------------------------------------------------------------------------------------------
+def _world_orientations(recording: Recording, cal: Calibration) -> tuple[Array, Array]:
+    """Calibrated drifting orientations (F, n, 3, 3) and the valid-frame mask (F,)."""
+    ok = recording.valid.copy()
+    R = recording.R_imu()
+    R[ok] = cal.world_orientations(R[ok])
+    return R, ok
+
+
+def _frame_table(
+    recording: Recording, cal: Calibration, q: Array, drift: Array, diag: dict[str, Array]
+):
+    """Estimate-format table from batch results (rows with NaN q are invalid)."""
+    import pandas as pd
+
+    from ..kinematics import forward_kinematics
+
+    F, n = q.shape[:2]
+    ok = np.isfinite(q).all(axis=(1, 2))
+    tip = np.full((F, 3), np.nan)
+    if ok.any():
+        tip[ok] = forward_kinematics(q[ok], cal.lengths, cal.R_W_0).tip
+    cols: dict[str, Array] = {"t": recording.t}
+    for i in range(n):
+        cols[f"seg{i + 1}_dx"] = q[:, i, 0]
+        cols[f"seg{i + 1}_dy"] = q[:, i, 1]
+    for i in range(n):
+        cols[f"imu{i + 1}_drift"] = drift[:, i]
+    cols["tip_x"], cols["tip_y"], cols["tip_z"] = tip.T
+    cols.update(diag)
+    cols["valid"] = ok.astype(float)
+    return pd.DataFrame(cols)

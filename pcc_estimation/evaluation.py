@@ -1,0 +1,829 @@
+"""Accuracy metrics, comparison tables and figures for estimator runs (seed section VI).
+
+An estimator run is a DataFrame in the "Estimates" layout of ``shared/recording-format.md``: one row
+per input frame with ``t``, ``seg{i}_dx, seg{i}_dy`` (rad), ``imu{i}_drift`` (rad) and
+``tip_x, tip_y, tip_z`` (m), optionally ``seg{i}_length`` (m) and diagnostics. Rows of bad input
+frames hold NaN.
+
+Truth comes from the recording, in this order of preference (conventions.md, "Metrics"):
+
+1. ``gt_seg{i}_dx, gt_seg{i}_dy`` (simulation): segment tips by forward kinematics with the nominal
+   geometry (``rec.robot.lengths``, ``rec.robot.R_W_0``, base at the origin of W); drift errors
+   where ``gt_imu{i}_drift`` is present too.
+2. Motion capture ``mc_seg{i}`` rigid bodies (segment tips, NaN where occluded). The estimated
+   shape is then placed at the ``mc_base`` pose of the same frame when that body is present
+   (conventions.md, "Calibration": with motion capture ``R_W_0`` comes from the base body), else
+   at the nominal base pose. There is no truth of ``q`` or drift: those metrics are absent.
+
+Estimated shapes are always recomputed from the estimated ``q`` (and ``seg{i}_length`` where
+given) by :func:`~pcc_estimation.kinematics.forward_kinematics`, so every estimator is measured
+with the same geometry; the ``tip_*`` columns are checked for presence only.
+
+Typical use (what ``pcc compare`` does)::
+
+    check_estimates(est, rec, source=str(csv_path))
+    errors = frame_errors(rec, est)           # one row per frame
+    summary = summarize(errors, rec)          # dict of scalars, after the calibration window
+    table = evaluation_table([EvaluationRun("bend", "closed-form", rec, est, seconds=1.2)])
+    print(format_table(table))
+
+Figures use matplotlib's Agg canvas directly (no pyplot, no display, nothing left open), are
+written as PNG and their path is returned.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from .kinematics import backbone_points, forward_kinematics, quat_wxyz_to_matrix
+from .recording import Recording
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = [
+    "EvaluationRun",
+    "estimate_q",
+    "estimate_drift",
+    "estimate_lengths",
+    "required_columns",
+    "check_estimates",
+    "wrap_angle",
+    "frame_errors",
+    "summarize",
+    "evaluation_table",
+    "format_table",
+    "plot_tip_error",
+    "plot_drift",
+    "plot_q",
+    "plot_shapes",
+]
+
+Array = NDArray[np.float64]
+
+# Estimates' t may have been written with fewer digits than the recording's (CSV round trip).
+_T_ATOL = 1e-6  # s
+# Quaternions shorter than this are no orientation (same threshold as the recording reader).
+_MIN_QUAT_NORM = 1e-6
+_PERCENTILE = 95.0
+
+
+# --------------------------------------------------------------------------------------------
+# Reading estimates
+# --------------------------------------------------------------------------------------------
+def estimate_q(est: pd.DataFrame, n: int) -> Array:
+    """Estimated configuration from ``seg{i}_dx, seg{i}_dy``.
+
+    Parameters
+    ----------
+    est : pandas.DataFrame
+        Estimates, one row per frame.
+    n : int
+        Number of segments.
+
+    Returns
+    -------
+    ndarray, shape (frames, n, 2)
+        ``q_hat``, rad; NaN in rows of bad frames.
+    """
+    cols = [f"seg{i}_d{a}" for i in range(1, n + 1) for a in "xy"]
+    return est[cols].to_numpy(float).reshape(len(est), n, 2)
+
+
+def estimate_drift(est: pd.DataFrame, n: int) -> Array:
+    """Estimated drift angles from ``imu{i}_drift``.
+
+    Parameters
+    ----------
+    est : pandas.DataFrame
+    n : int
+        Number of IMUs (= segments).
+
+    Returns
+    -------
+    ndarray, shape (frames, n)
+        ``theta_hat_i``, rad, about the world z axis (conventions.md, "Drift").
+    """
+    return est[[f"imu{i}_drift" for i in range(1, n + 1)]].to_numpy(float)
+
+
+def estimate_lengths(est: pd.DataFrame, nominal: Sequence[float] | Array) -> Array:
+    """Segment lengths for the estimated shape: ``seg{i}_length`` where present, else nominal.
+
+    Parameters
+    ----------
+    est : pandas.DataFrame
+    nominal : array_like, shape (n,)
+        Nominal lengths (``rec.robot.lengths``), m.
+
+    Returns
+    -------
+    ndarray, shape (frames, n)
+        m. A column present with NaN cells gives NaN there (a bad row).
+    """
+    nominal = np.asarray(nominal, dtype=float)
+    out = np.broadcast_to(nominal, (len(est), len(nominal))).copy()
+    for i in range(1, len(nominal) + 1):
+        col = f"seg{i}_length"
+        if col in est.columns:
+            out[:, i - 1] = est[col].to_numpy(float)
+    return out
+
+
+def required_columns(n: int) -> list[str]:
+    """Columns every estimates table of an ``n``-segment robot must have, in file order."""
+    cols = ["t"]
+    cols += [f"seg{i}_d{a}" for i in range(1, n + 1) for a in "xy"]
+    cols += [f"imu{i}_drift" for i in range(1, n + 1)]
+    return cols + ["tip_x", "tip_y", "tip_z"]
+
+
+def check_estimates(est: pd.DataFrame, rec: Recording, source: str = "estimates") -> None:
+    """Check that ``est`` is an estimates table of recording ``rec``.
+
+    Parameters
+    ----------
+    est : pandas.DataFrame
+    rec : Recording
+    source : str
+        Name used in messages (e.g. the CSV path).
+
+    Raises
+    ------
+    ValueError
+        One line naming ``source`` and the first problem: a missing or non-numeric column, a
+        column for more segments than the recording has, a different number of rows, or the first
+        (1-based) row whose ``t`` differs from the recording's by more than 1 us (NaN equals NaN:
+        both are bad frames).
+    """
+    n = rec.n
+    missing = [c for c in required_columns(n) if c not in est.columns]
+    if missing:
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        raise ValueError(f"{source}: missing column {missing[0]}{more}")
+    extra = f"seg{n + 1}_dx"
+    if extra in est.columns:
+        raise ValueError(
+            f"{source}: has column {extra} but recording {_rec_name(rec)} has {n} segments"
+        )
+    for c in required_columns(n) + [f"seg{i}_length" for i in range(1, n + 1)]:
+        if c in est.columns and not pd.api.types.is_numeric_dtype(est[c]):
+            raise ValueError(f"{source}: column {c} is not numeric")
+    if len(est) != len(rec):
+        raise ValueError(
+            f"{source}: {len(est)} rows but recording {_rec_name(rec)} has {len(rec)} frames"
+        )
+    t_est = est["t"].to_numpy(float)
+    same = np.isclose(t_est, rec.t, rtol=0.0, atol=_T_ATOL) | (np.isnan(t_est) & np.isnan(rec.t))
+    if not same.all():
+        r = int(np.flatnonzero(~same)[0])
+        raise ValueError(
+            f"{source}: row {r + 1}: t = {t_est[r]:.9g} but recording {_rec_name(rec)} has "
+            f"t = {rec.t[r]:.9g}"
+        )
+
+
+def _rec_name(rec: Recording) -> str:
+    return rec.meta.name or rec.source
+
+
+def wrap_angle(x: Array | float) -> Array:
+    """Wrap angles to ``(-pi, pi]``, rad (same shape as ``x``)."""
+    return np.pi - np.mod(np.pi - np.asarray(x, dtype=float), 2.0 * np.pi)
+
+
+# --------------------------------------------------------------------------------------------
+# Truth
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Truth:
+    """Truth of one recording, NaN where unknown.
+
+    ``p_W_i`` (frames, n, 3) and ``R_W_i`` (frames, n, 3, 3) are the segment tips in W;
+    ``segments`` lists the 1-based segments with a truth pose; ``R_W_0`` (frames, 3, 3) and
+    ``p_W_0`` (frames, 3) place the estimated shapes.
+    """
+
+    source: str  # "gt" or "mocap"
+    q: Array | None
+    drift: Array | None
+    p_W_i: Array
+    R_W_i: Array
+    segments: tuple[int, ...]
+    R_W_0: Array
+    p_W_0: Array
+
+
+def _quat_rows_to_matrix(quat_wxyz: Array) -> Array:
+    """Rotation matrices (frames, 3, 3) from quaternions (frames, 4); NaN for bad rows."""
+    norm = np.linalg.norm(quat_wxyz, axis=-1)
+    ok = np.isfinite(norm) & (norm >= _MIN_QUAT_NORM)
+    out = np.full(quat_wxyz.shape[:-1] + (3, 3), np.nan)
+    if ok.any():
+        out[ok] = quat_wxyz_to_matrix(quat_wxyz[ok])
+    return out
+
+
+def _truth(rec: Recording) -> _Truth:
+    n, frames = rec.n, len(rec)
+    q = rec.gt_q()
+    drift = rec.gt_drift()
+    if q is not None:
+        pose = forward_kinematics(q, rec.robot.lengths, rec.robot.R_W_0)
+        return _Truth(
+            source="gt",
+            q=q,
+            drift=drift,
+            p_W_i=pose.p_W_i[:, 1:],
+            R_W_i=pose.R_W_i[:, 1:],
+            segments=tuple(range(1, n + 1)),
+            R_W_0=np.broadcast_to(rec.robot.R_W_0, (frames, 3, 3)),
+            p_W_0=np.zeros((frames, 3)),
+        )
+    p_W_i = np.full((frames, n, 3), np.nan)
+    R_W_i = np.full((frames, n, 3, 3), np.nan)
+    segments = []
+    for i in range(1, n + 1):
+        mc = rec.mc_pose(f"seg{i}")
+        if mc is None:
+            continue
+        pos, quat = mc
+        R = _quat_rows_to_matrix(quat)
+        seen = np.isfinite(pos).all(axis=1) & np.isfinite(R).all(axis=(1, 2))
+        p_W_i[seen, i - 1] = pos[seen]
+        R_W_i[seen, i - 1] = R[seen]
+        segments.append(i)
+    if not segments:
+        raise ValueError(
+            f"recording {_rec_name(rec)} has no truth: no gt_ or mc_ columns "
+            f"(gt_seg{{i}}_dx/dy or mc_seg{{i}}_x..qz)"
+        )
+    if segments[-1] != n:
+        raise ValueError(
+            f"recording {_rec_name(rec)}: motion capture has no mc_seg{n} (tip) body, "
+            "so there is no tip truth"
+        )
+    base = rec.mc_pose("base")
+    if base is None:
+        R_W_0 = np.broadcast_to(rec.robot.R_W_0, (frames, 3, 3))
+        p_W_0 = np.zeros((frames, 3))
+    else:
+        p_W_0, R_W_0 = base[0], _quat_rows_to_matrix(base[1])
+        seen = np.isfinite(p_W_0).all(axis=1) & np.isfinite(R_W_0).all(axis=(1, 2))
+        p_W_0 = np.where(seen[:, None], p_W_0, np.nan)
+        R_W_0 = np.where(seen[:, None, None], R_W_0, np.nan)
+    return _Truth("mocap", None, drift, p_W_i, R_W_i, tuple(segments), R_W_0, p_W_0)
+
+
+def _estimate_ok(rec: Recording, est: pd.DataFrame, q: Array, lengths: Array) -> NDArray[np.bool_]:
+    """Frames whose estimate is usable: valid input, finite ``q`` and lengths, ``valid != 0``."""
+    ok = rec.valid & np.isfinite(q).all(axis=(1, 2)) & np.isfinite(lengths).all(axis=1)
+    if "valid" in est.columns:
+        ok &= est["valid"].to_numpy(float) != 0
+    return ok
+
+
+def _estimated_pose(
+    rec: Recording, est: pd.DataFrame, truth: _Truth
+) -> tuple[NDArray[np.bool_], Array, Array]:
+    """Usable-frame mask (frames,) and estimated segment tips ``p_W_i`` (frames, n, 3), ``R_W_i``
+    (frames, n, 3, 3) placed at the truth's base pose; NaN where unusable."""
+    n = rec.n
+    q = estimate_q(est, n)
+    lengths = estimate_lengths(est, rec.robot.lengths)
+    ok = _estimate_ok(rec, est, q, lengths)
+    ok &= np.isfinite(truth.R_W_0).all(axis=(1, 2)) & np.isfinite(truth.p_W_0).all(axis=1)
+    # Evaluate every frame with harmless fillers, then blank the unusable ones: no NaN warnings.
+    q = np.where(ok[:, None, None], q, 0.0)
+    lengths = np.where(ok[:, None], lengths, rec.robot.lengths)
+    R0 = np.where(ok[:, None, None], truth.R_W_0, np.eye(3))
+    p0 = np.where(ok[:, None], truth.p_W_0, 0.0)
+    pose = forward_kinematics(q, lengths, R0, p0)
+    p = np.where(ok[:, None, None], pose.p_W_i[:, 1:], np.nan)
+    R = np.where(ok[:, None, None, None], pose.R_W_i[:, 1:], np.nan)
+    return ok, p, R
+
+
+# --------------------------------------------------------------------------------------------
+# Metrics
+# --------------------------------------------------------------------------------------------
+def frame_errors(rec: Recording, est: pd.DataFrame) -> pd.DataFrame:
+    """Per-frame errors of an estimator run against the recording's truth (seed section VI).
+
+    Parameters
+    ----------
+    rec : Recording
+        With ``gt_seg{i}_dx/dy`` (preferred) or ``mc_seg{i}`` truth, see the module docstring.
+    est : pandas.DataFrame
+        Estimates of ``rec`` (checked with :func:`check_estimates`).
+
+    Returns
+    -------
+    pandas.DataFrame, one row per frame
+        - ``t``: s.
+        - ``tip_err_m``: ``|p_W_n(q_hat) - p_W_n(truth)|``, m; ``tip_err_pct``: the same in % of
+          ``rec.robot.total_length``.
+        - ``seg{i}_pos_err_m``: the same for the tip of segment i, m.
+        - ``seg{i}_dR``: seed's ``Delta R = Frob(R_hat^T R_true - R_hat(t0)^T R_true(t0))`` of the
+          tip frame of segment i, with ``t0`` the first frame where both are known
+          (dimensionless, in [0, 2 sqrt(2)]); invariant to a constant rotation of the truth body
+          (marker placement).
+        - ``seg{i}_q_err``: ``|q_hat_i - q_true_i|``, rad (``gt_`` truth only).
+        - ``imu{i}_drift_err``: ``theta_hat_i - theta_true_i`` wrapped to (-pi, pi], rad, signed
+          (only with ``gt_imu{i}_drift``).
+
+        Segment columns appear only for segments with truth. Values are NaN in frames that cannot
+        be evaluated: bad input (``rec.valid`` False), NaN estimates or ``valid == 0`` in the
+        estimates, occluded motion capture.
+
+    Raises
+    ------
+    ValueError
+        If the estimates do not match the recording, or the recording has no truth.
+    """
+    check_estimates(est, rec)
+    truth = _truth(rec)
+    n = rec.n
+    ok, p_hat, R_hat = _estimated_pose(rec, est, truth)
+    out: dict[str, Any] = {"t": rec.t}
+    tip = np.linalg.norm(p_hat[:, -1] - truth.p_W_i[:, -1], axis=-1)
+    out["tip_err_m"] = tip
+    out["tip_err_pct"] = 100.0 * tip / rec.robot.total_length
+    for i in truth.segments:
+        out[f"seg{i}_pos_err_m"] = np.linalg.norm(p_hat[:, i - 1] - truth.p_W_i[:, i - 1], axis=-1)
+    for i in truth.segments:
+        # R_hat^T R_true - I written as R_hat^T (R_true - R_hat): the I cancels in Delta R, and
+        # this form is exactly 0 for identical rotations and free of cancellation when close.
+        Rh = R_hat[:, i - 1]
+        A = np.swapaxes(Rh, -1, -2) @ (truth.R_W_i[:, i - 1] - Rh)  # (frames, 3, 3)
+        known = np.isfinite(A).all(axis=(1, 2))
+        dR = np.full(len(rec), np.nan)
+        if known.any():
+            A0 = A[np.flatnonzero(known)[0]]
+            dR[known] = np.linalg.norm(A[known] - A0, axis=(1, 2))
+        out[f"seg{i}_dR"] = dR
+    if truth.q is not None:
+        dq = estimate_q(est, n) - truth.q
+        err = np.where(ok[:, None], np.linalg.norm(dq, axis=-1), np.nan)
+        for i in range(1, n + 1):
+            out[f"seg{i}_q_err"] = err[:, i - 1]
+    if truth.drift is not None:
+        d = np.where(ok[:, None], wrap_angle(estimate_drift(est, n) - truth.drift), np.nan)
+        for i in range(1, n + 1):
+            out[f"imu{i}_drift_err"] = d[:, i - 1]
+    return pd.DataFrame(out)
+
+
+def _mean(x: Array) -> float:
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float("nan")
+
+
+def _percentile(x: Array, p: float) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.percentile(x, p)) if x.size else float("nan")
+
+
+def _max(x: Array) -> float:
+    x = x[np.isfinite(x)]
+    return float(x.max()) if x.size else float("nan")
+
+
+def summarize(errors: pd.DataFrame, rec: Recording, since: float | None = None) -> dict[str, float]:
+    """Scalar metrics of one run over the evaluation window (Table I of the seed, and more).
+
+    Parameters
+    ----------
+    errors : pandas.DataFrame
+        Output of :func:`frame_errors` for ``rec``.
+    rec : Recording
+    since : float, optional
+        Evaluate frames with ``t > since``, s. Default: after the straight calibration window,
+        ``rec.meta.calibration.straight_until``. Frames with unknown time (bad rows) count as
+        skipped.
+
+    Returns
+    -------
+    dict of str to float, in this order (a key is absent when its truth is):
+        - ``tip_err_m``, ``tip_err_m_p95``: mean and 95th percentile of the tip error, m.
+        - ``tip_err_pct``, ``tip_err_pct_p95``, ``tip_err_pct_max``: the same in % of the total
+          length, and its maximum.
+        - ``seg{i}_pos_err_m``: mean position error of each segment tip, m.
+        - ``seg{i}_dR``, ``dR``: mean ``Delta R`` per segment and over all segments.
+        - ``seg{i}_q_err_deg``, ``q_err_deg``: mean ``|q_hat - q|`` per segment and overall, deg.
+        - ``imu{i}_drift_err_deg``, ``drift_err_deg``: mean ``|drift error|`` per IMU and
+          overall, deg.
+        - ``frames_evaluated``: frames in the window with a tip error; ``frames_skipped``: frames
+          in the window without one (bad input, NaN estimate, occluded truth).
+
+        Means over no frame are NaN.
+    """
+    since = rec.meta.calibration.straight_until if since is None else float(since)
+    t = errors["t"].to_numpy(float)
+    window = ~(t <= since)
+    tip = errors["tip_err_m"].to_numpy(float)
+    used = window & np.isfinite(tip)
+    cols = errors.columns
+
+    def values(names: list[str]) -> Array:
+        return errors.loc[used, names].to_numpy(float).ravel()
+
+    out: dict[str, float] = {}
+    pct = errors["tip_err_pct"].to_numpy(float)[used]
+    out["tip_err_m"] = _mean(tip[used])
+    out["tip_err_m_p95"] = _percentile(tip[used], _PERCENTILE)
+    out["tip_err_pct"] = _mean(pct)
+    out["tip_err_pct_p95"] = _percentile(pct, _PERCENTILE)
+    out["tip_err_pct_max"] = _max(pct)
+    for i in range(1, rec.n + 1):
+        if f"seg{i}_pos_err_m" in cols:
+            out[f"seg{i}_pos_err_m"] = _mean(values([f"seg{i}_pos_err_m"]))
+    # (frame column, summary key, overall key, scale, mean of absolute values)
+    groups = [
+        ("seg{i}_dR", "seg{i}_dR", "dR", 1.0, False),
+        ("seg{i}_q_err", "seg{i}_q_err_deg", "q_err_deg", np.degrees(1.0), False),
+        ("imu{i}_drift_err", "imu{i}_drift_err_deg", "drift_err_deg", np.degrees(1.0), True),
+    ]
+    for col_fmt, key_fmt, overall, scale, absolute in groups:
+        present = []
+        for i in range(1, rec.n + 1):
+            c = col_fmt.format(i=i)
+            if c in cols:
+                v = values([c])
+                out[key_fmt.format(i=i)] = scale * _mean(np.abs(v) if absolute else v)
+                present.append(c)
+        if present:
+            v = values(present)
+            out[overall] = scale * _mean(np.abs(v) if absolute else v)
+    out["frames_evaluated"] = int(used.sum())
+    out["frames_skipped"] = int((window & ~used).sum())
+    return out
+
+
+@dataclass(frozen=True)
+class EvaluationRun:
+    """One estimator run on one recording, a row of :func:`evaluation_table`.
+
+    Attributes
+    ----------
+    recording : str
+        Label of the recording (e.g. its folder name).
+    estimator : str
+        Label of the estimator (e.g. ``"closed-form"``).
+    rec : Recording
+    est : pandas.DataFrame
+        The run's estimates.
+    seconds : float, optional
+        Wall-clock time of the run over all ``len(rec)`` frames, s; gives ``us_per_frame``.
+    since : float, optional
+        Evaluation window start, see :func:`summarize`.
+    errors : pandas.DataFrame, optional
+        Precomputed :func:`frame_errors` (e.g. also used for a figure); computed if omitted.
+    """
+
+    recording: str
+    estimator: str
+    rec: Recording
+    est: pd.DataFrame
+    seconds: float | None = None
+    since: float | None = None
+    errors: pd.DataFrame | None = None
+
+
+def evaluation_table(runs: Iterable[EvaluationRun | Mapping[str, Any]]) -> pd.DataFrame:
+    """Comparison table, one row per (recording, estimator) run, for ``pcc compare``.
+
+    Parameters
+    ----------
+    runs : iterable of EvaluationRun or mapping
+        Each an :class:`EvaluationRun` or a mapping with the same keys (``recording``,
+        ``estimator``, ``rec``, ``est`` and optionally ``seconds``, ``since``, ``errors``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``recording``, ``estimator``, the keys of :func:`summarize` (union over the runs
+        in order of first appearance; NaN where a run's truth lacks a metric, e.g. ``q_err_deg``
+        on a motion-capture recording) and ``us_per_frame`` (run time per input frame, us) if any
+        run has ``seconds``. Frame counts are integers.
+    """
+    rows = []
+    for run in runs:
+        if not isinstance(run, EvaluationRun):
+            run = EvaluationRun(**dict(run))
+        errors = frame_errors(run.rec, run.est) if run.errors is None else run.errors
+        row: dict[str, Any] = {"recording": run.recording, "estimator": run.estimator}
+        row.update(summarize(errors, run.rec, since=run.since))
+        if run.seconds is not None:
+            row["us_per_frame"] = 1e6 * float(run.seconds) / len(run.rec)
+        rows.append(row)
+    columns: dict[str, None] = {}
+    for row in rows:
+        columns.update(dict.fromkeys(k for k in row if k != "us_per_frame"))
+    if any("us_per_frame" in row for row in rows):
+        columns["us_per_frame"] = None
+    table = pd.DataFrame(rows, columns=list(columns))
+    for c in ("frames_evaluated", "frames_skipped"):
+        if c in table.columns:
+            table[c] = table[c].astype("Int64")
+    return table
+
+
+def _float_format(column: str) -> str:
+    if column.endswith("_m") or column.endswith("_m_p95"):
+        return "{:.4f}"  # 0.1 mm
+    if "dR" in column:
+        return "{:.3f}"
+    if column == "us_per_frame":
+        return "{:.1f}"
+    return "{:.2f}"  # %, deg
+
+
+def format_table(
+    df: pd.DataFrame, columns: Sequence[str] | None = None, line_width: int | None = None
+) -> str:
+    """Fixed-width text rendering of a table such as :func:`evaluation_table`'s.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+    columns : sequence of str, optional
+        Subset and order of columns (default all).
+    line_width : int, optional
+        Wrap columns into blocks of at most this many characters (default: one block).
+
+    Returns
+    -------
+    str
+        Lengths in m with 4 decimals, ``Delta R`` with 3, %, deg with 2, ``us_per_frame`` with 1,
+        integers as such, ``-`` for missing values; no index.
+    """
+    if columns is not None:
+        df = df[list(columns)]
+
+    def formatter(fmt: str):
+        return lambda x: "-" if pd.isna(x) else fmt.format(x)
+
+    formatters = {}
+    for c in df.columns:
+        dtype = df[c].dtype
+        if pd.api.types.is_float_dtype(dtype):
+            formatters[c] = formatter(_float_format(str(c)))
+        elif pd.api.types.is_integer_dtype(dtype):
+            formatters[c] = formatter("{:d}")
+    return df.to_string(index=False, formatters=formatters, na_rep="-", line_width=line_width)
+
+
+# --------------------------------------------------------------------------------------------
+# Figures
+# --------------------------------------------------------------------------------------------
+def _new_figure(figsize: tuple[float, float]) -> Figure:
+    """A figure on an Agg canvas, independent of pyplot (no display, no global state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, format="png")
+    fig.clear()
+    return path
+
+
+def _colors(count: int) -> list[Any]:
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab10"]
+    return [cmap(k % 10) for k in range(count)]
+
+
+def _mark_calibration(ax: Any, rec: Recording) -> None:
+    ax.axvspan(
+        float(np.nanmin(rec.t)),
+        rec.meta.calibration.straight_until,
+        color="0.9",
+        zorder=0,
+        label="_calibration",
+    )
+
+
+def plot_tip_error(
+    errors_by_estimator: Mapping[str, pd.DataFrame],
+    path: str | Path,
+    title: str = "",
+    log: bool = False,
+) -> Path:
+    """Tip error over time, one line per estimator.
+
+    Parameters
+    ----------
+    errors_by_estimator : mapping of str to DataFrame
+        Estimator label -> :func:`frame_errors` output (columns ``t``, s, and ``tip_err_pct``).
+    path : str or Path
+        PNG file to write (parent folders are created).
+    title : str
+    log : bool
+        Logarithmic y axis.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    fig = _new_figure((8.0, 4.0))
+    ax = fig.add_subplot()
+    for color, (label, errors) in zip(
+        _colors(len(errors_by_estimator)), errors_by_estimator.items(), strict=True
+    ):
+        ax.plot(errors["t"], errors["tip_err_pct"], color=color, lw=1.0, label=label)
+    if log:
+        ax.set_yscale("log")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("tip error [% of length]")
+    ax.grid(True, alpha=0.3)
+    if title:
+        ax.set_title(title)
+    if errors_by_estimator:
+        ax.legend()
+    return _save(fig, path)
+
+
+def plot_drift(
+    rec: Recording, estimates_by_estimator: Mapping[str, pd.DataFrame], path: str | Path
+) -> Path:
+    """Estimated drift of every IMU over time against the truth, one subplot per IMU, deg.
+
+    Parameters
+    ----------
+    rec : Recording
+        Truth ``gt_imu{i}_drift`` is drawn in black when present.
+    estimates_by_estimator : mapping of str to DataFrame
+        Estimator label -> estimates (``t``, ``imu{i}_drift`` in rad).
+    path : str or Path
+        PNG file to write.
+
+    Returns
+    -------
+    Path
+    """
+    n = rec.n
+    truth = rec.gt_drift()
+    fig = _new_figure((8.0, 2.2 * n + 0.6))
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    colors = _colors(len(estimates_by_estimator))
+    for i, ax in enumerate(axes, start=1):
+        _mark_calibration(ax, rec)
+        if truth is not None:
+            ax.plot(rec.t, np.degrees(truth[:, i - 1]), color="k", lw=2.5, alpha=0.7, label="truth")
+        for color, (label, est) in zip(colors, estimates_by_estimator.items(), strict=True):
+            theta = est[f"imu{i}_drift"].to_numpy(float)
+            ax.plot(est["t"], np.degrees(theta), color=color, lw=1.0, label=label)
+        ax.set_ylabel(f"IMU {i} drift [deg]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize="small")
+    axes[-1].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def plot_q(
+    rec: Recording, estimates_by_estimator: Mapping[str, pd.DataFrame], path: str | Path
+) -> Path:
+    """Estimated ``dx, dy`` of every segment over time against the truth, deg.
+
+    One row of subplots per segment, ``dx`` left and ``dy`` right; truth ``gt_seg{i}_dx/dy`` in
+    black when present.
+
+    Parameters
+    ----------
+    rec : Recording
+    estimates_by_estimator : mapping of str to DataFrame
+        Estimator label -> estimates (``t``, ``seg{i}_dx, seg{i}_dy`` in rad).
+    path : str or Path
+        PNG file to write.
+
+    Returns
+    -------
+    Path
+    """
+    n = rec.n
+    truth = rec.gt_q()
+    fig = _new_figure((10.0, 2.2 * n + 0.6))
+    axes = fig.subplots(n, 2, sharex=True, squeeze=False)
+    colors = _colors(len(estimates_by_estimator))
+    for i in range(1, n + 1):
+        for k, a in enumerate("xy"):
+            ax = axes[i - 1, k]
+            _mark_calibration(ax, rec)
+            if truth is not None:
+                ax.plot(
+                    rec.t,
+                    np.degrees(truth[:, i - 1, k]),
+                    color="k",
+                    lw=2.5,
+                    alpha=0.7,
+                    label="truth",
+                )
+            for color, (label, est) in zip(colors, estimates_by_estimator.items(), strict=True):
+                v = est[f"seg{i}_d{a}"].to_numpy(float)
+                ax.plot(est["t"], np.degrees(v), color=color, lw=1.0, label=label)
+            ax.set_ylabel(f"seg {i} d{a} [deg]")
+            ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc="best", fontsize="small")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def _set_equal_3d(ax: Any, points: Array) -> None:
+    points = points[np.isfinite(points).all(axis=1)]
+    if not len(points):
+        return
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    center = (lo + hi) / 2.0
+    half = max(float((hi - lo).max()) / 2.0, 1e-3) * 1.05
+    ax.set_xlim(center[0] - half, center[0] + half)
+    ax.set_ylim(center[1] - half, center[1] + half)
+    ax.set_zlim(center[2] - half, center[2] + half)
+    ax.set_box_aspect((1.0, 1.0, 1.0), zoom=0.85)  # room for labels
+
+
+def plot_shapes(
+    rec: Recording,
+    estimates_by_estimator: Mapping[str, pd.DataFrame],
+    times: Sequence[float],
+    path: str | Path,
+) -> Path:
+    """Reconstructed 3D backbones at chosen instants against the truth (like the seed's Fig. 8).
+
+    One 3D subplot per instant (the frame nearest to it), equal aspect, in W (m). The truth is
+    black: the backbone of ``gt_q`` or, with motion capture, the base and segment-tip bodies
+    joined by dotted lines. Each estimator is a color; frames it could not estimate are left out.
+
+    Parameters
+    ----------
+    rec : Recording
+        With truth (see the module docstring).
+    estimates_by_estimator : mapping of str to DataFrame
+        Estimator label -> estimates of ``rec``.
+    times : sequence of float
+        Instants, s.
+    path : str or Path
+        PNG file to write.
+
+    Returns
+    -------
+    Path
+    """
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3d projection)
+
+    truth = _truth(rec)
+    cols = max(1, min(len(times), 4))
+    rows = max(1, -(-len(times) // cols))
+    fig = _new_figure((3.6 * cols, 3.8 * rows))
+    colors = _colors(len(estimates_by_estimator))
+    valid_t = np.where(np.isfinite(rec.t), rec.t, np.inf)
+    base_ok = np.isfinite(truth.R_W_0).all(axis=(1, 2)) & np.isfinite(truth.p_W_0).all(axis=1)
+    shapes = {}
+    for label, est in estimates_by_estimator.items():
+        q = estimate_q(est, rec.n)
+        lengths = estimate_lengths(est, rec.robot.lengths)
+        shapes[label] = (_estimate_ok(rec, est, q, lengths) & base_ok, q, lengths)
+    for k, time in enumerate(times):
+        ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
+        f = int(np.argmin(np.abs(valid_t - time)))
+        drawn = []
+        if truth.q is not None:
+            pts = backbone_points(truth.q[f], rec.robot.lengths, truth.R_W_0[f], truth.p_W_0[f])
+            ax.plot(*pts.T, color="k", lw=3.5, alpha=0.8, label="truth")
+            drawn.append(pts)
+        else:
+            pts = np.vstack([truth.p_W_0[f][None], truth.p_W_i[f]])
+            pts = pts[np.isfinite(pts).all(axis=1)]
+            ax.plot(*pts.T, color="k", ls=":", marker="o", ms=4, label="truth")
+            drawn.append(pts)
+        for color, (label, (ok, q, lengths)) in zip(colors, shapes.items(), strict=True):
+            if not ok[f]:
+                continue
+            pts = backbone_points(q[f], lengths[f], truth.R_W_0[f], truth.p_W_0[f])
+            ax.plot(*pts.T, color=color, lw=1.5, label=label)
+            drawn.append(pts)
+        _set_equal_3d(ax, np.vstack(drawn))
+        ax.set_title(f"t = {rec.t[f]:.1f} s")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        if k == 0:
+            ax.legend(loc="upper left", fontsize="small")
+    return _save(fig, path)

@@ -1,0 +1,33 @@
+"""Shared test fixtures and the tolerances every test uses (one place, tight)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+#: Reference values must be reproduced to this (absolute, per entry).
+TOL_VECTORS = 1e-9
+#: Analytic vs numerical derivatives (central differences, step 1e-6).
+TOL_JACOBIAN = 1e-7
+#: Noise-free estimation must be exact to this, rad.
+TOL_EXACT = 1e-9
+
+#: A copy of ``shared/testvectors/pcc_vectors.json`` ships with the tests so a plain clone can
+#: run them; ``test_kinematics`` checks the copy against the shared original when it is beside us.
+VECTORS = Path(__file__).parent / "data" / "pcc_vectors.json"
+SHARED_VECTORS = Path(__file__).resolve().parents[2] / "shared" / "testvectors" / "pcc_vectors.json"
+
+
+@pytest.fixture(scope="session")
+def vectors() -> dict:
+    """The reference values of ``shared/testvectors/pcc_vectors.json``."""
+    return json.loads(VECTORS.read_text())
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A seeded generator (each test gets the same stream)."""
+    return np.random.default_rng(20261213)

@@ -1,0 +1,182 @@
+"""Baseline, reference and closed-form estimators."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from pcc_estimation.estimators import ESTIMATORS, make_estimator
+from pcc_estimation.estimators.static import (
+    ReferenceParams,
+    baseline_q,
+    closed_form_roots,
+    reference_solve,
+    remove_drift,
+)
+from pcc_estimation.kinematics import rotation_to_q
+
+from .conftest import TOL_EXACT, TOL_VECTORS
+from .synth import make_recording
+
+
+def _smooth_q(rng, frames, n, scale=0.8):
+    t = np.linspace(0, 1, frames)[:, None, None]
+    a, b, ph = rng.normal(scale=scale, size=(3, 1, n, 2))
+    return a * np.sin(2 * np.pi * t + ph) + b * t
+
+
+def _smooth_drift(rng, frames, n, total=0.6):
+    return np.linspace(0, 1, frames)[:, None] * rng.uniform(-total, total, n)
+
+
+def test_drift_ik_vectors(vectors):
+    for e in vectors["drift_ik"]:
+        R_prev = np.array(e["R_W_prev"])
+        M = np.array(e["R_prev_imu_measured"])
+        g = R_prev.T @ [0, 0, 1]
+        np.testing.assert_allclose(baseline_q(M), e["q_baseline_eq7"], atol=TOL_VECTORS)
+        r1, r2, obs = closed_form_roots(M, g)
+        th = r1 if abs(r1) < abs(r2) else r2  # root nearest 0
+        q, torsion = rotation_to_q(remove_drift(M, g, th))
+        np.testing.assert_allclose(th, e["drift_estimated"], atol=TOL_VECTORS)
+        np.testing.assert_allclose(q, e["q_drift_aware"], atol=TOL_VECTORS)
+        np.testing.assert_allclose(torsion, 0, atol=TOL_VECTORS)
+        q_ref, th_ref, _, _, ok = reference_solve(M, g, 1.0, ReferenceParams())
+        assert ok
+        np.testing.assert_allclose(q_ref, e["q_drift_aware"], atol=1e-8)
+        np.testing.assert_allclose(th_ref, e["drift_estimated"], atol=1e-8)
+
+
+def test_fig6_setting_drift_aware_exact(rng):
+    """One segment, vertical base, no noise, |q| up to 2 rad, drift up to 45 deg."""
+    q = rng.uniform(-2, 2, size=(300, 1, 2))
+    q = q[np.hypot(q[..., 0], q[..., 1])[:, 0] <= 2.0]
+    for drift_deg in (0.0, 15.0, 45.0):
+        drift = np.full((len(q), 1), np.radians(drift_deg))
+        M = Rotation.from_rotvec(
+            np.column_stack([0 * q[:, 0, 0], 0 * q[:, 0, 0], drift[:, 0]])
+        ).as_matrix()
+        from pcc_estimation.kinematics import segment_rotation
+
+        M = M @ segment_rotation(q[:, 0])
+        g = np.tile([0.0, 0.0, 1.0], (len(q), 1))
+        r1, r2, _ = closed_form_roots(M, g)
+        th = np.where(np.abs(r1) < np.abs(r2), r1, r2)
+        q_cf, _ = rotation_to_q(remove_drift(M, g, th))
+        assert np.abs(q_cf - q[:, 0]).max() < 1e-9
+        q_b = baseline_q(M)
+        err_b = np.linalg.norm(q_b - q[:, 0], axis=1)
+        if drift_deg == 0:
+            assert err_b.max() < 1e-9
+        else:
+            # the baseline's error grows with bending
+            big = np.hypot(q[:, 0, 0], q[:, 0, 1]) > 1.5
+            small = np.hypot(q[:, 0, 0], q[:, 0, 1]) < 0.5
+            assert err_b[big].mean() > 2 * err_b[small].mean()
+        for k in range(0, len(q), 25):
+            q_r, _, _, _, ok = reference_solve(M[k], g[k], 1.0, ReferenceParams())
+            assert ok and np.abs(q_r - q[k, 0]).max() < 1e-6
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_chain_noise_free_exact(rng, n):
+    frames = 60
+    q = _smooth_q(rng, frames, n, 0.6)
+    drift = _smooth_drift(rng, frames, n, 0.7)
+    R0 = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()
+    s = np.linspace(1.0, 0.5, n)
+    mount = Rotation.from_rotvec(rng.normal(scale=0.5, size=(n, 3))).as_quat(scalar_first=True)
+    rec = make_recording(q, drift, R_W_0=R0, imu_s=s, mount_wxyz=mount, seed=n)
+    gt_q, gt_drift = rec.gt_q(), rec.gt_drift()
+    # exact data: no need to hold the drift where it is poorly observable
+    cf = make_estimator("closed-form", min_observability=0.0).run(rec)
+    observable = (cf[[f"imu{i}_observability" for i in range(1, n + 1)]] > 0.05).all(axis=1)
+    for name, df in (("closed-form", cf), ("reference", make_estimator("reference").run(rec))):
+        q_hat = df[[f"seg{i}_d{a}" for i in range(1, n + 1) for a in "xy"]].to_numpy()
+        d_hat = df[[f"imu{i}_drift" for i in range(1, n + 1)]].to_numpy()
+        # Algorithm 1 restarts from theta = 0 every frame: where the drift is barely observable
+        # it may land on the other exact root, so it is held to the truth on the rest only.
+        rows = slice(None) if name == "closed-form" else observable.to_numpy()
+        tol = TOL_EXACT if name == "closed-form" else 1e-7
+        q_hat = q_hat.reshape(-1, n, 2)
+        np.testing.assert_allclose(q_hat[rows], gt_q[rows], atol=tol, err_msg=name)
+        np.testing.assert_allclose(d_hat[rows], gt_drift[rows], atol=tol, err_msg=name)
+    base = make_estimator("baseline").run(rec)
+    err = np.abs(base[[f"seg{n}_dx", f"seg{n}_dy"]].to_numpy() - gt_q[:, n - 1]).max()
+    assert err > 1e-3  # the drift-blind baseline does not see drift
+
+
+@pytest.mark.parametrize("name", list(ESTIMATORS))
+def test_step_equals_run(rng, name):
+    q = _smooth_q(rng, 40, 2)
+    rec = make_recording(q, _smooth_drift(rng, 40, 2), noise_rad=0.005, seed=4)
+    est = make_estimator(name)
+    offline = est.run(rec)
+    from pcc_estimation.calibration import calibrate
+    from pcc_estimation.estimators import frames_of
+
+    est.reset(calibrate(rec))
+    live = [est.step(f).row() for f in frames_of(rec)]
+    import pandas as pd
+
+    live = pd.DataFrame(live)[offline.columns]
+    np.testing.assert_allclose(live.to_numpy(), offline.to_numpy(), atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("name", list(ESTIMATORS))
+def test_invalid_rows_stay_aligned(rng, name):
+    q = _smooth_q(rng, 30, 2)
+    rec = make_recording(q, _smooth_drift(rng, 30, 2), seed=5)
+    rec.quat_wxyz[15] = np.nan
+    rec.valid[15] = False
+    df = make_estimator(name).run(rec)
+    assert len(df) == len(rec)
+    np.testing.assert_array_equal(df["t"].to_numpy(), rec.t)
+    assert df.loc[15, ["seg1_dx", "tip_x", "imu1_drift"]].isna().all()
+    assert df.loc[15, "valid"] == 0
+    assert df.drop(index=15)[["seg1_dx", "seg2_dy", "tip_z"]].notna().all().all()
+
+
+def test_root_continuity_through_large_drift(rng):
+    """Drift ramping to 170 deg: continuity keeps the true root all the way."""
+    frames = 200
+    q = np.tile([[0.4, 0.2]], (frames, 1, 1)) * np.linspace(0.2, 1, frames)[:, None, None]
+    drift = np.linspace(0, np.radians(170), frames)[:, None]
+    rec = make_recording(q, drift, seed=6)
+    df = make_estimator("closed-form").run(rec)
+    np.testing.assert_allclose(df["imu1_drift"], rec.gt_drift()[:, 0], atol=1e-9)
+
+
+def test_horizontal_base_unobservable_is_held():
+    """Base pointing horizontally and the robot straight: drift looks like bending."""
+    frames = 20
+    R0 = Rotation.from_rotvec([np.pi / 2, 0, 0]).as_matrix()
+    q = np.zeros((frames, 1, 2))
+    drift = np.full((frames, 1), 0.1)
+    rec = make_recording(q, drift, R_W_0=R0, seed=7)
+    df = make_estimator("closed-form").run(rec)
+    after = df.iloc[10:]
+    assert (after["imu1_observability"] < 0.05).all()
+    assert (after["imu1_held"] == 1).all()
+    np.testing.assert_allclose(after["imu1_drift"], 0.0)  # held at the calibration value
+
+
+def test_reference_reports_non_convergence(rng):
+    q = _smooth_q(rng, 20, 2)
+    rec = make_recording(q, _smooth_drift(rng, 20, 2), seed=8)
+    df = make_estimator("reference", max_iter=2).run(rec)
+    after = df.iloc[10:]
+    assert (after["seg1_converged"] == 0).any()
+    assert (after["seg1_iterations"] <= 2).all()
+    ok = make_estimator("reference").run(rec)
+    assert (ok["seg1_converged"] == 1).all() and (ok["seg2_converged"] == 1).all()
+
+
+def test_unknown_parameter_is_named():
+    with pytest.raises(ValueError, match="no parameter 'gian'"):
+        make_estimator("reference", gian=0.4)
+    with pytest.raises(ValueError, match="unknown estimator"):
+        make_estimator("kalman")
+    est = make_estimator("reference", max_iter="7", gain="0.25")
+    assert est.params.max_iter == 7 and est.params.gain == 0.25
