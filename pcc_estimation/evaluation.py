@@ -60,6 +60,7 @@ __all__ = [
     "summarize",
     "evaluation_table",
     "format_table",
+    "format_summary",
     "plot_tip_error",
     "plot_drift",
     "plot_q",
@@ -579,6 +580,22 @@ def format_table(
         elif pd.api.types.is_integer_dtype(dtype):
             formatters[c] = formatter("{:d}")
     return df.to_string(index=False, formatters=formatters, na_rep="-", line_width=line_width)
+
+
+def format_summary(summary: Mapping[str, float], title: str = "") -> str:
+    """One ``metric  value`` line per entry of :func:`summarize`'s result, formatted as in
+    :func:`format_table`."""
+    width = max(len(k) for k in summary) if summary else 0
+    lines = [title] if title else []
+    for k, v in summary.items():
+        if pd.isna(v):
+            text = "-"
+        elif k.startswith("frames_"):
+            text = f"{int(v):d}"
+        else:
+            text = _float_format(k).format(v)
+        lines.append(f"{k:<{width}}  {text}")
+    return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------------------------

@@ -151,12 +151,21 @@ def exp_so3(w: ArrayLike) -> Array:
     return np.eye(3) + a * K + b * (K @ K)
 
 
+# Above this rotation angle (rad) the axis is taken from scipy's quaternion route: the
+# antisymmetric part, which carries the axis elsewhere, vanishes at pi.
+_LOG_NEAR_PI = np.pi - 1e-2
+
+
 def log_so3(R: ArrayLike) -> Array:
-    """SO(3) logarithm as a rotation vector (scipy's robust implementation, also near pi).
+    """SO(3) logarithm as a rotation vector.
+
+    ``theta = atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2)`` keeps full precision near 0 (unlike
+    ``arccos``); within 0.01 rad of pi scipy's quaternion-based conversion takes over.
 
     Parameters
     ----------
     R : array_like, shape (..., 3, 3)
+        Rotation matrices (orthonormal to rounding).
 
     Returns
     -------
@@ -164,9 +173,18 @@ def log_so3(R: ArrayLike) -> Array:
         Rotation vectors with norm in [0, pi], rad.
     """
     R = np.asarray(R, dtype=float)
-    flat = R.reshape(-1, 3, 3)
-    w = Rotation.from_matrix(flat).as_rotvec()
-    return w.reshape(R.shape[:-2] + (3,))
+    v = 0.5 * np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
+        axis=-1,
+    )
+    sin_t = np.linalg.norm(v, axis=-1)
+    cos_t = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
+    theta = np.arctan2(sin_t, cos_t)
+    w = v / _sinc(theta)[..., None]
+    near_pi = theta > _LOG_NEAR_PI
+    if np.any(near_pi):
+        w[near_pi] = Rotation.from_matrix(R[near_pi]).as_rotvec()
+    return w
 
 
 def project_to_so3(M: ArrayLike) -> Array:
@@ -190,10 +208,24 @@ def quat_wxyz_to_matrix(quat_wxyz: ArrayLike) -> Array:
     -------
     ndarray, shape (..., 3, 3)
     """
-    quat_wxyz = np.asarray(quat_wxyz, dtype=float)
-    flat = quat_wxyz.reshape(-1, 4)
-    R = Rotation.from_quat(flat, scalar_first=True).as_matrix()
-    return R.reshape(quat_wxyz.shape[:-1] + (3, 3))
+    q = np.asarray(quat_wxyz, dtype=float)
+    # Hamilton product written out (as scipy's from_quat(..., scalar_first=True).as_matrix(),
+    # which the tests compare against): numpy only, so a single frame costs a few microseconds.
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1.0 - 2.0 * (yy + zz)
+    R[..., 0, 1] = 2.0 * (xy - wz)
+    R[..., 0, 2] = 2.0 * (xz + wy)
+    R[..., 1, 0] = 2.0 * (xy + wz)
+    R[..., 1, 1] = 1.0 - 2.0 * (xx + zz)
+    R[..., 1, 2] = 2.0 * (yz - wx)
+    R[..., 2, 0] = 2.0 * (xz - wy)
+    R[..., 2, 1] = 2.0 * (yz + wx)
+    R[..., 2, 2] = 1.0 - 2.0 * (xx + yy)
+    return R
 
 
 def matrix_to_quat_wxyz(R: ArrayLike) -> Array:

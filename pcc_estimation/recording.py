@@ -178,7 +178,8 @@ class Meta:
             },
             "units": dict(self.units),
         }
-        out.update(self.extra)
+        # Unknown keys are carried through, but never over the ones this format defines.
+        out.update({k: v for k, v in self.extra.items() if k not in out})
         return out
 
     @classmethod

@@ -227,3 +227,21 @@ def test_project_to_so3(rng):
         P @ np.swapaxes(P, 1, 2), np.broadcast_to(np.eye(3), P.shape), atol=1e-12
     )
     assert np.all(np.linalg.det(P) > 0)
+
+
+def test_quat_to_matrix_matches_scipy(rng):
+    quat = rng.normal(size=(200, 4)) * rng.uniform(0.1, 10, size=(200, 1))
+    np.testing.assert_allclose(
+        k.quat_wxyz_to_matrix(quat),
+        Rotation.from_quat(quat, scalar_first=True).as_matrix(),
+        atol=1e-14,
+    )
+
+
+def test_log_near_pi_and_tiny_angles(rng):
+    axis = rng.normal(size=(50, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    for angle in (np.pi - 1e-9, np.pi - 5e-3, np.pi - 2e-2, 1e-9, 1e-5, 0.5):
+        w = axis * angle
+        back = k.log_so3(k.exp_so3(w))
+        np.testing.assert_allclose(back, w, atol=1e-9 if angle > 3 else 1e-14)

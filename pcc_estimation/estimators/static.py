@@ -11,13 +11,13 @@ and each estimator solves this one 3x3 equation for ``q_i`` (and the drift ``the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..calibration import Calibration, calibrate
-from ..kinematics import rotation_to_q, segment_rotation, skew
+from ..kinematics import rotation_to_q, segment_rotation, segment_translation, skew
 from ..recording import Recording
 from .base import Estimate, Estimator
 
@@ -98,20 +98,26 @@ class _ChainEstimator(Estimator):
         raise NotImplementedError
 
     def _step(self, state: ChainState, t: float, R_W_imu: Array) -> tuple[ChainState, Estimate]:
+        # The live path: one frame, scalar-lean helpers (numpy's per-call overhead dominates
+        # 3x3 work); ``run`` overrides use the vectorised kernels, and the tests hold both to
+        # the same numbers.
         cal = self.calibration
         n = cal.n
         q = np.empty((n, 2))
         drift = np.empty(n)
         diag: dict[str, float] = {}
         R_prev = cal.R_W_0
+        p = np.zeros(3)
         for i in range(n):
             M = R_prev.T @ R_W_imu[i] @ cal.R_mount[i].T
             g = R_prev[2, :]  # R_prev^T e_z
             q[i], drift[i], d = self._solve(M, g, float(cal.imu_s[i]), i, state)
             diag.update(d)
-            R_prev = R_prev @ segment_rotation(q[i])
+            R_i, t_i = _seg_pose(float(q[i, 0]), float(q[i, 1]), float(cal.lengths[i]))
+            p = p + R_prev @ t_i
+            R_prev = R_prev @ R_i
         new = ChainState(q, drift)
-        return new, Estimate(t, q, drift, self.tip(q), diagnostics=diag)
+        return new, Estimate(t, q, drift, p, diagnostics=diag)
 
 
 class BaselineEstimator(_ChainEstimator):
@@ -212,6 +218,44 @@ def _seg_rotation_and_jacobian(dx: float, dy: float, s: float) -> tuple[Array, A
         ]
     )
     return R, Ru, Rv
+
+
+def _sinc_cosc(d2: float) -> tuple[float, float, float]:
+    """``sin D / D``, ``(1 - cos D) / D^2`` and ``cos D`` from ``D^2`` (series below D = 1e-2)."""
+    if d2 < 1e-4:
+        S = 1.0 - d2 / 6.0 + d2 * d2 / 120.0
+        Cc = 0.5 - d2 / 24.0 + d2 * d2 / 720.0
+        return S, Cc, 1.0 - d2 * Cc
+    D = math.sqrt(d2)
+    return math.sin(D) / D, 2.0 * math.sin(0.5 * D) ** 2 / d2, math.cos(D)
+
+
+def _seg_pose(dx: float, dy: float, length: float) -> tuple[Array, Array]:
+    """``R(q)`` and ``t(q, L)`` of one segment (seed eqs. 1-2, conventions.md), scalar-lean."""
+    S, Cc, c = _sinc_cosc(dx * dx + dy * dy)
+    xy = dx * dy * Cc
+    R = np.array(
+        [
+            [1.0 - dx * dx * Cc, -xy, dx * S],
+            [-xy, 1.0 - dy * dy * Cc, dy * S],
+            [-dx * S, -dy * S, c],
+        ]
+    )
+    return R, np.array([length * Cc * dx, length * Cc * dy, length * S])
+
+
+def _rotation_to_q_single(N: Array, s: float) -> tuple[float, float]:
+    """:func:`kinematics.rotation_to_q` for one matrix, without numpy call overhead."""
+    vx = 0.5 * (N[2, 1] - N[1, 2])
+    vy = 0.5 * (N[0, 2] - N[2, 0])
+    vz = 0.5 * (N[1, 0] - N[0, 1])
+    cos_t = 0.5 * (N[0, 0] + N[1, 1] + N[2, 2] - 1.0)
+    theta = math.atan2(math.sqrt(vx * vx + vy * vy + vz * vz), cos_t)
+    if theta > np.pi - 1e-2:  # the axis is lost in the antisymmetric part near pi
+        q, _ = rotation_to_q(N, s)
+        return float(q[0]), float(q[1])
+    f = 1.0 / _sinc_cosc(theta * theta)[0]
+    return f * vy / s, -f * vx / s
 
 
 def _solve_sym3(A: list[list[float]], b: list[float]) -> tuple[float, float, float]:
@@ -410,17 +454,23 @@ def _select_roots(
     """
     out = np.empty(len(r1))
     held = np.zeros(len(r1))
-    two_pi = 2.0 * math.pi
     for k, (a, b, o) in enumerate(zip(r1.tolist(), r2.tolist(), obs.tolist(), strict=True)):
-        if not o >= min_obs:  # also catches NaN
-            out[k] = prev
-            held[k] = 1.0
-            continue
-        da = (a - prev + math.pi) % two_pi - math.pi
-        db = (b - prev + math.pi) % two_pi - math.pi
-        prev = prev + (da if abs(da) <= abs(db) else db)
+        prev, h = _choose_root(a, b, o, prev, min_obs)
         out[k] = prev
+        held[k] = h
     return out, held
+
+
+def _choose_root(
+    a: float, b: float, obs: float, prev: float, min_obs: float
+) -> tuple[float, float]:
+    """One frame of :func:`_select_roots`: (drift, held flag)."""
+    if not obs >= min_obs:  # also catches NaN
+        return prev, 1.0
+    two_pi = 2.0 * math.pi
+    da = (a - prev + math.pi) % two_pi - math.pi
+    db = (b - prev + math.pi) % two_pi - math.pi
+    return prev + (da if abs(da) <= abs(db) else db), 0.0
 
 
 class ClosedFormEstimator(_ChainEstimator):
@@ -456,27 +506,63 @@ class ClosedFormEstimator(_ChainEstimator):
         amb = (gap < np.radians(self.params.ambiguous_gap_deg)).astype(float)
         return q, theta, {"observability": obs, "root_gap": gap, "held": held, "ambiguous": amb}
 
-    def _step(self, state: ChainState, t: float, R_W_imu: Array) -> tuple[ChainState, Estimate]:
-        q, drift, diag = self._chain(R_W_imu[None], state.drift)
-        new = replace(state, q=q[0], drift=drift[0])
-        d = {k: float(v[0]) for k, v in diag.items()}
-        return new, Estimate(t, q[0], drift[0], self.tip(q[0]), diagnostics=d)
+    def _solve(self, M, g, s, i, state):
+        """One segment of one frame: :func:`closed_form_roots` and :func:`remove_drift` written
+        out for a single 3x3 reading (the live path)."""
+        g0, g1, g2 = float(g[0]), float(g[1]), float(g[2])
+        gM0 = g0 * M[0, 0] + g1 * M[1, 0] + g2 * M[2, 0]
+        gM1 = g0 * M[0, 1] + g1 * M[1, 1] + g2 * M[2, 1]
+        C = g1 * gM0 - g0 * gM1
+        A = (M[1, 0] - M[0, 1]) - C
+        B = -(g2 * (M[0, 0] + M[1, 1]) - g0 * M[2, 0] - g1 * M[2, 1])
+        h = math.hypot(A, B)
+        phi = math.atan2(B, A)
+        delta = math.acos(min(1.0, max(-1.0, -C / h))) if h > 0 else 0.0
+        r1, r2 = phi + delta, phi - delta
+        obs = 0.5 * h
+        prev = float(state.drift[i])
+        theta, held = _choose_root(r1, r2, obs, prev, self.params.min_observability)
+        c, sn = math.cos(theta), math.sin(theta)
+        gg = np.outer(g, g)
+        G = np.array([[0.0, -g2, g1], [g2, 0.0, -g0], [-g1, g0, 0.0]])
+        N = (c * (_I3 - gg) - sn * G + gg) @ M
+        dx, dy = _rotation_to_q_single(N, s)
+        gap = abs((r1 - r2 + math.pi) % (2.0 * math.pi) - math.pi)
+        k = f"imu{i + 1}_"
+        return (
+            np.array([dx, dy]),
+            theta,
+            {
+                k + "observability": obs,
+                k + "root_gap": gap,
+                k + "held": held,
+                k + "ambiguous": float(gap < math.radians(self.params.ambiguous_gap_deg)),
+            },
+        )
 
-    def _chain(self, R_W_imu: Array, prev_drift: Array) -> tuple[Array, Array, dict[str, Array]]:
-        """Base to tip over a batch of frames (F, n, 3, 3) that follow each other in time."""
+    def _chain(
+        self, R_W_imu: Array, prev_drift: Array
+    ) -> tuple[Array, Array, dict[str, Array], Array]:
+        """Base to tip over a batch of frames (F, n, 3, 3) that follow each other in time.
+
+        Returns q (F, n, 2), drift (F, n), diagnostics by column and the tip (F, 3) in W, the
+        chain's forward kinematics accumulated on the way (no second pass)."""
         cal = self.calibration
         F, n = R_W_imu.shape[0], cal.n
         q = np.empty((F, n, 2))
         drift = np.empty((F, n))
         diag: dict[str, Array] = {}
         R_prev = np.broadcast_to(cal.R_W_0, (F, 3, 3))
+        p = np.zeros((F, 3))
         for i in range(n):
             M, g = _relative_readings(R_prev, R_W_imu[:, i], cal.R_mount[i])
             q[:, i], drift[:, i], d = self._segment_batch(M, g, float(cal.imu_s[i]), prev_drift[i])
             for k, v in d.items():
                 diag[f"imu{i + 1}_{k}"] = v
+            t_rel = segment_translation(q[:, i], cal.lengths[i])
+            p = p + np.einsum("fab,fb->fa", R_prev, t_rel)
             R_prev = R_prev @ segment_rotation(q[:, i])
-        return q, drift, diag
+        return q, drift, diag, p
 
     def run(
         self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
@@ -490,7 +576,7 @@ class ClosedFormEstimator(_ChainEstimator):
         drift = np.full((F, n), np.nan)
         diag_full: dict[str, Array] = {}
         if ok.any():
-            qv, dv, diag = self._chain(R_W_imu[ok], self._state.drift)
+            qv, dv, diag, _ = self._chain(R_W_imu[ok], self._state.drift)
             q[ok], drift[ok] = qv, dv
             for k, v in diag.items():
                 col = np.full(F, np.nan)

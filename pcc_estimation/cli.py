@@ -1,0 +1,402 @@
+"""The ``pcc`` command line.
+
+Every sub-command exits non-zero with one line ``pcc: error: ...`` on bad input (``--debug`` shows
+the traceback instead).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import textwrap
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from . import __version__
+from .estimators import ESTIMATORS, make_estimator
+from .recording import Recording, RecordingError, read_recording
+
+__all__ = ["main", "build_parser"]
+
+DEFAULT_SCENARIO = "seed-static"
+#: Columns of the summary that ``pcc compare`` prints (summary.csv has them all).
+COMPARE_COLUMNS = [
+    "recording",
+    "estimator",
+    "tip_err_pct",
+    "tip_err_pct_p95",
+    "tip_err_pct_max",
+    "dR",
+    "q_err_deg",
+    "drift_err_deg",
+    "frames_skipped",
+    "us_per_frame",
+]
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------------------------
+def _parse_kv(pairs: list[str] | None) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for p in pairs or []:
+        if "=" not in p:
+            raise CliError(f"--param expects KEY=VALUE, got {p!r}")
+        k, v = p.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def _estimator(name: str, params: dict[str, Any], rec: Recording | None = None):
+    """Build an estimator; parameters from ``meta.json`` ("estimators": {name: {...}}) first,
+    then the command line's ``--param``."""
+    merged: dict[str, Any] = {}
+    if rec is not None:
+        merged.update((rec.meta.extra.get("estimators") or {}).get(name) or {})
+    merged.update(params)
+    try:
+        return make_estimator(name, **merged)
+    except (TypeError, ValueError) as e:
+        raise CliError(str(e)) from None
+
+
+def _load(path: str, skip_bad: bool) -> Recording:
+    rec = read_recording(path, skip_bad=skip_bad)
+    if rec.bad_rows:
+        first = "; ".join(str(b) for b in rec.bad_rows[:3])
+        more = f" (+{len(rec.bad_rows) - 3} more)" if len(rec.bad_rows) > 3 else ""
+        print(
+            f"pcc: skipped {len(rec.bad_rows)} bad row(s) of {len(rec)} in {rec.source}: "
+            f"{first}{more}",
+            file=sys.stderr,
+        )
+    return rec
+
+
+def _builtin_recording() -> Recording:
+    from .simulate import SCENARIOS, simulate_recording
+
+    return simulate_recording(SCENARIOS[DEFAULT_SCENARIO])
+
+
+def _estimator_help() -> str:
+    lines = []
+    for name, cls in ESTIMATORS.items():
+        lines.append(f"  {name}: " + cls.assumptions)
+    return "estimators and their assumptions:\n" + "\n".join(
+        textwrap.fill(line, 96, subsequent_indent="      ") for line in lines
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# sub-commands
+# --------------------------------------------------------------------------------------------
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .simulate import scenario_from_args, write_simulation
+
+    scenario = scenario_from_args(args)
+    path = write_simulation(scenario, args.out)
+    rec = read_recording(path)
+    print(
+        f"wrote {path} ({len(rec)} frames, {rec.n} segments, {rec.t[-1] - rec.t[0]:.1f} s "
+        f"at {rec.meta.rate_hz:g} Hz, scenario {scenario.name!r}, seed {scenario.seed})"
+    )
+    return 0
+
+
+def cmd_reprocess(args: argparse.Namespace) -> int:
+    from .calibration import calibrate
+
+    rec = _load(args.recording, args.skip_bad)
+    est = _estimator(args.estimator, _parse_kv(args.param), rec)
+    cal = calibrate(rec, use_mocap_base=args.mocap_base)
+    progress = sys.stderr.isatty() and not args.quiet
+    t0 = time.perf_counter()
+    df = est.run(rec, cal, progress=progress)
+    dt = time.perf_counter() - t0
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    df.to_csv(out, index=False)
+    _report_diagnostics(df, rec)
+    print(
+        f"wrote {out}: {args.estimator} on {len(rec)} frames in {dt:.3f} s "
+        f"({1e6 * dt / max(len(rec), 1):.1f} us/frame)"
+    )
+    return 0
+
+
+def _report_diagnostics(df: pd.DataFrame, rec: Recording) -> None:
+    """One line per kind of warning the estimator left in its diagnostic columns."""
+    msgs = []
+    conv = [c for c in df.columns if c.endswith("_converged")]
+    if conv:
+        bad = int((df[conv] == 0).to_numpy().sum())
+        if bad:
+            msgs.append(f"{bad} segment solve(s) hit the iteration cap (see seg*_converged)")
+    held = [c for c in df.columns if c.endswith("_held")]
+    if held:
+        n_held = int((df[held] == 1).to_numpy().sum())
+        if n_held:
+            msgs.append(
+                f"drift unobservable and held in {n_held} IMU-frame(s) (see imu*_observability)"
+            )
+    amb = [c for c in df.columns if c.endswith("_ambiguous")]
+    if amb:
+        n_amb = int((df[amb] == 1).to_numpy().sum())
+        if n_amb:
+            msgs.append(f"two drift roots close together in {n_amb} IMU-frame(s) (imu*_root_gap)")
+    for m in msgs:
+        print(f"pcc: note: {m}", file=sys.stderr)
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from . import evaluation as ev
+
+    rec = _load(args.recording, args.skip_bad)
+    try:
+        est = pd.read_csv(args.estimates)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as e:
+        raise CliError(f"{args.estimates}: cannot read estimates ({e})") from None
+    ev.check_estimates(est, rec, source=str(args.estimates))
+    errors = ev.frame_errors(rec, est)
+    summary = ev.summarize(errors, rec, since=args.since)
+    print(ev.format_summary(summary, title=f"{args.estimates} against {rec.source}"))
+    if args.figures:
+        fig_dir = Path(args.figures)
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        name = Path(args.estimates).stem
+        paths = [
+            ev.plot_tip_error({name: errors}, fig_dir / "tip_error.png"),
+            ev.plot_q(rec, {name: est}, fig_dir / "q.png"),
+            ev.plot_drift(rec, {name: est}, fig_dir / "drift.png"),
+        ]
+        print("figures: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from . import evaluation as ev
+    from .calibration import calibrate
+    from .recording import write_recording
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    names = args.estimators.split(",") if args.estimators else list(ESTIMATORS)
+    for n in names:
+        if n not in ESTIMATORS:
+            raise CliError(f"unknown estimator {n!r} (choose from {', '.join(ESTIMATORS)})")
+    if args.recordings:
+        recs = [(Path(p).name, _load(p, args.skip_bad)) for p in args.recordings]
+    else:
+        rec = _builtin_recording()
+        builtin = write_recording(out / DEFAULT_SCENARIO, rec.meta, rec.frames)
+        print(f"built-in recording: simulated scenario {DEFAULT_SCENARIO!r}, written to {builtin}")
+        recs = [(DEFAULT_SCENARIO, rec)]
+    rows = []
+    progress = sys.stderr.isatty() and not args.quiet
+    for label, rec in recs:
+        cal = calibrate(rec)
+        ests: dict[str, pd.DataFrame] = {}
+        errs: dict[str, pd.DataFrame] = {}
+        for name in names:
+            est = _estimator(name, _parse_kv(args.param) if len(names) == 1 else {}, rec)
+            t0 = time.perf_counter()
+            df = est.run(rec, cal, progress=progress)
+            seconds = time.perf_counter() - t0
+            ests[name] = df
+            df.to_csv(out / f"{label}.{name}.csv", index=False)
+            try:
+                errs[name] = ev.frame_errors(rec, df)
+            except ValueError:
+                errs = {}
+            rows.append(
+                {"recording": label, "estimator": name, "rec": rec, "est": df, "seconds": seconds}
+            )
+        if errs:
+            ev.plot_tip_error(errs, out / f"{label}.tip_error.png", title=label)
+            ev.plot_drift(rec, ests, out / f"{label}.drift.png")
+            ev.plot_q(rec, ests, out / f"{label}.q.png")
+            times = _shape_instants(rec)
+            ev.plot_shapes(rec, ests, times, out / f"{label}.shapes.png")
+    table = ev.evaluation_table(rows)
+    shown = [c for c in COMPARE_COLUMNS if c in table.columns]
+    print(ev.format_table(table, columns=shown))
+    table.to_csv(out / "summary.csv", index=False)
+    print(f"estimates, summary.csv and figures in {out.resolve()}")
+    return 0
+
+
+def _shape_instants(rec: Recording) -> list[float]:
+    """Three instants after calibration, spread over the recording, for shape figures."""
+    t_after = rec.t[rec.valid & (rec.t > rec.meta.calibration.straight_until)]
+    if len(t_after) == 0:
+        return [float(rec.t[-1])]
+    return [float(np.quantile(t_after, f)) for f in (0.2, 0.55, 0.95)]
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibration import calibrate
+    from .kinematics import log_so3
+
+    rec = _load(args.recording, args.skip_bad)
+    cal = calibrate(rec, use_mocap_base=args.mocap_base)
+    until = rec.meta.calibration.straight_until
+    print(f"{rec.source}: {cal.frames} straight frames (t <= {until} s)")
+    for i in range(cal.n):
+        yaw = np.degrees(log_so3(cal.A[i])[2])
+        print(
+            f"  imu{i + 1}: alignment A = Exp({np.round(log_so3(cal.A[i]), 5).tolist()}) "
+            f"(heading offset {yaw:+.2f} deg), window spread {cal.spread_deg[i]:.3f} deg RMS"
+        )
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+
+    print(run_bench(quick=args.quick))
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    """The ``pcc`` argument parser (all sub-commands)."""
+    p = argparse.ArgumentParser(
+        prog="pcc",
+        description="Shape estimation for soft continuum robots from embedded IMUs "
+        "(piecewise constant curvature, drift-aware).",
+        epilog=_estimator_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--version", action="version", version=f"pcc-estimation {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks instead of one line")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def add_common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument(
+            "--skip-bad",
+            action="store_true",
+            help="skip bad rows (count and report them; their estimates are NaN) "
+            "instead of stopping at the first",
+        )
+        sp.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    from .simulate import add_scenario_arguments
+
+    s = sub.add_parser(
+        "simulate",
+        help="write a simulated recording",
+        description="Simulate a tendon-driven PCC robot with drifting IMUs and write a "
+        "pcc-recording/1 folder (seeded, reproducible).",
+    )
+    s.add_argument("--out", required=True, help="recording folder to write")
+    add_scenario_arguments(s)
+    s.set_defaults(func=cmd_simulate)
+
+    est_names = list(ESTIMATORS)
+    r = sub.add_parser(
+        "reprocess",
+        help="run an estimator over a recording",
+        description="Run one estimator over a recording and write the estimate CSV "
+        "(one row per input frame, same t).",
+        epilog=_estimator_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    r.add_argument("recording", help="recording folder")
+    r.add_argument("--estimator", required=True, choices=est_names)
+    r.add_argument("--out", required=True, help="estimate CSV to write")
+    r.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="estimator parameter (repeatable), e.g. max_iter=50",
+    )
+    r.add_argument(
+        "--mocap-base", action="store_true", help="take R_W_0 from mc_base in the straight window"
+    )
+    add_common(r)
+    r.set_defaults(func=cmd_reprocess)
+
+    e = sub.add_parser(
+        "evaluate",
+        help="compare estimates with the truth",
+        description="Tip error (m, %% of length), Delta R, q and drift error of an estimate CSV "
+        "against the recording's gt_ columns (or motion capture).",
+    )
+    e.add_argument("recording")
+    e.add_argument("estimates", help="estimate CSV from pcc reprocess")
+    e.add_argument(
+        "--since",
+        type=float,
+        help="evaluate frames with t > SINCE s (default: after the straight calibration window)",
+    )
+    e.add_argument("--figures", metavar="DIR", help="also write figures (PNG) into DIR")
+    add_common(e)
+    e.set_defaults(func=cmd_evaluate)
+
+    c = sub.add_parser(
+        "compare",
+        help="every estimator on recordings, with a table and figures",
+        description="Run every estimator on each recording (default: a built-in simulated "
+        f"recording, scenario {DEFAULT_SCENARIO!r}), print accuracy and time per frame, and "
+        "write estimates, summary.csv and figures.",
+    )
+    c.add_argument("recordings", nargs="*", help="recording folders (default: built-in)")
+    c.add_argument("--estimators", help=f"comma-separated subset of {','.join(est_names)}")
+    c.add_argument("--out", default="pcc-compare", help="output folder (default: %(default)s)")
+    c.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="estimator parameter, when a single estimator is chosen",
+    )
+    add_common(c)
+    c.set_defaults(func=cmd_compare)
+
+    k = sub.add_parser(
+        "calibrate",
+        help="show the straight-window calibration of a recording",
+        description="Compute each IMU's alignment from the straight calibration window.",
+    )
+    k.add_argument("recording")
+    k.add_argument("--mocap-base", action="store_true", help="R_W_0 from mc_base")
+    add_common(k)
+    k.set_defaults(func=cmd_calibrate)
+
+    b = sub.add_parser(
+        "bench",
+        help="speed benchmarks (table)",
+        description="Throughput and per-frame latency of every estimator (2 segments).",
+    )
+    b.add_argument("--quick", action="store_true", help="short runs (smoke test)")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pcc`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (CliError, RecordingError, ValueError, OSError) as e:
+        if args.debug:
+            raise
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        print(f"pcc: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pcc: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1035 @@
+"""Seeded, reproducible simulator of a tendon-driven PCC robot with drifting IMUs.
+
+:func:`simulate` turns a :class:`Scenario` into a ``pcc-recording/1``
+(``shared/recording-format.md``): the meta (geometry, rate, calibration window) and a frame
+table with the orientation every IMU reports, optionally raw sensor signals, tendon lengths,
+motion capture, and the truth (``gt_seg{i}_dx``, ``gt_seg{i}_dy``, ``gt_imu{i}_drift``).
+Everything follows
+``shared/conventions.md``; the model is:
+
+Motion
+    ``q(t) = 0`` for ``t <= straight_until`` (exactly), then
+
+    - ``"static"``: hold each of ``poses`` for ``hold`` s, cycling through the list, with a
+      ``transition`` s min-jerk blend (``10u^3 - 15u^4 + 6u^5``) into each pose (the first one
+      starts from straight at ``straight_until``). The default poses are a Table-I-like sweep:
+      bending angle -30..30 deg in 7.5 deg steps, every segment bent by that angle in the x-z
+      plane of its base frame (``dx = angle``, ``dy = 0``).
+    - ``"random"``: the same schedule with i.i.d. poses, each segment uniform in the disk
+      ``|q_i| <= max_bend_deg``.
+    - ``"dynamic"``: per segment and axis a sum of sinusoids with random frequencies in
+      ``[0.1, 1] * motion_bandwidth_hz``, random amplitudes and phases (std about half of
+      ``max_bend_deg``), smoothly saturated per segment (``|q_i| < max_bend_deg``, via ``tanh``)
+      and ramped in from straight with a min-jerk ramp over ``transition`` s.
+
+IMU reports
+    IMU i has a random heading reference ``H_i = Exp(h_i e_z)``, ``h_i`` uniform in [-pi, pi)
+    (every sensor has its own magnetic north). It reports, in that reference,
+
+        R_report_i = H_i^T Exp(theta_i(t) e_z) R_W_imu_i Exp(n)
+
+    with ``R_W_imu_i = R_W_{i-1} R(q_i, s_i) R_mount_i`` and ``n`` an i.i.d. Gaussian rotation
+    vector (std ``noise_deg`` per axis) applied on the right (sensor frame). The left alignment
+    ``A_i = R_W_0 R_mount_i mean(R_report_i)^T`` over the calibration window recovers
+    ``A_i R_report_i = Exp(theta_i e_z) R_W_imu_i`` up to the noise. Quaternions are written
+    ``(w, x, y, z)``, with a random sign per frame if ``flip_quat_signs``.
+
+Drift
+    ``theta_i(t) = 0`` for ``t <= straight_until``; after it, a linear ramp of
+    ``drift_rate_deg_per_min`` (random sign per IMU), plus a Gaussian random walk of
+    ``drift_walk_deg_per_sqrt_min``, plus every jump (scripted ``jumps`` and ``random_jumps``)
+    from its time on. ``gt_imu{i}_drift`` is ``theta_i(t)`` in rad, not wrapped.
+
+Raw signals (``raw=True``), sensor frame, consistent with the true motion (no heading
+reference and no drift: those are errors of the on-board fusion, not of the sensors)
+    - gyro ``imu{i}_g*`` (rad/s): body rate from the central difference of the true
+      ``R_W_imu_i`` (mean of the body-frame increments ``Log(R_k^T R_k+1) / dt`` before and after
+      the frame; one-sided at the ends), plus a constant bias (std ``gyro_bias`` per axis) and
+      white noise (std ``gyro_noise``).
+    - accelerometer ``imu{i}_a*`` (m/s^2): specific force ``R_W_imu^T (a_W + 9.81 e_z)``, with
+      ``a_W`` the second difference of the IMU position (on segment i at arc fraction ``s_i``), plus
+      white noise (std ``accel_noise``).
+    - magnetometer ``imu{i}_m*`` (uT): ``R_W_imu^T m_W`` with ``m_W`` a 50 uT field pointing to
+      world +x (north) horizontally, inclined 60 deg downwards, plus white noise (std
+      ``mag_noise``). For ``mag_dropout`` s before every drift jump (the magnetometer loss that
+      causes it) the cells read exactly 0.0 (the columns stay numeric).
+
+Tendons (``tendons=True``)
+    Three tendons per segment at 0, 120 and 240 deg, radius ``tendon_radius``, lengths
+    ``l_j = L - r (dx cos psi_j + dy sin psi_j)`` plus white noise (std ``tendon_noise``) in
+    columns ``tendon{j}_length`` (j = 1..3n, segment by segment), declared in the meta.
+
+Motion capture (``mocap=True``)
+    ``mc_base`` at the origin with orientation ``R_W_0`` and ``mc_seg{i}`` at tip frame i
+    (:func:`~pcc_estimation.kinematics.forward_kinematics`), with Gaussian noise of 0.2 mm per
+    axis on positions and a 0.05 deg-per-axis rotation vector on the right of the orientations;
+    quaternions canonical (``w >= 0``). A fraction ``mocap_occlusion`` of the frames, chosen
+    independently per body, is blank (NaN).
+
+Randomness comes from ``numpy.random.default_rng(seed)`` only, split with ``spawn`` into one
+independent stream per component, so the same scenario and seed give identical output, and
+switching e.g. ``raw`` or ``mocap`` on or off does not change the other columns. The heading
+references, gyro biases, realised jumps and the scenario itself are stored in the meta under the
+extra key ``"simulation"`` (estimators must not read it).
+
+The whole simulation is vectorised over frames: ten minutes at 100 Hz take well under a second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from .kinematics import (
+    E_Z,
+    drift_rotation,
+    exp_so3,
+    forward_kinematics,
+    imu_orientations,
+    log_so3,
+    matrix_to_quat_wxyz,
+    quat_wxyz_to_matrix,
+    segment_translation,
+    tendon_lengths,
+)
+from .recording import (
+    CalibrationSpec,
+    Meta,
+    Recording,
+    RobotSpec,
+    SegmentSpec,
+    TendonSpec,
+    imu_columns,
+    write_recording,
+)
+
+__all__ = [
+    "MOTIONS",
+    "GRAVITY",
+    "MAG_FIELD_UT",
+    "MAG_INCLINATION_DEG",
+    "DriftJump",
+    "Scenario",
+    "SCENARIOS",
+    "table_one_poses",
+    "simulate",
+    "simulate_recording",
+    "write_simulation",
+    "add_scenario_arguments",
+    "scenario_from_args",
+]
+
+Array = NDArray[np.float64]
+
+MOTIONS = ("static", "dynamic", "random")
+GRAVITY = 9.81  # m/s^2, along -e_z in W
+MAG_FIELD_UT = 50.0  # uT, magnitude of the earth field
+MAG_INCLINATION_DEG = 60.0  # deg below the horizon, horizontal part towards world +x (north)
+DEFAULT_TOTAL_LENGTH = 0.75  # m
+MOCAP_POS_NOISE = 0.2e-3  # m per axis
+MOCAP_ROT_NOISE_DEG = 0.05  # deg per axis
+TENDON_ANGLES_DEG = (0.0, 120.0, 240.0)
+_N_SINES = 6  # sinusoids per (segment, axis) of the dynamic motion
+
+
+# --------------------------------------------------------------------------------------------
+# Scenario
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DriftJump:
+    """An abrupt heading jump of one IMU (magnetometer loss, seed Fig. 4).
+
+    Attributes
+    ----------
+    t : float
+        Time of the jump, s; must be after the calibration window.
+    imu : int
+        1-based IMU index.
+    angle_deg : float
+        Added to that IMU's drift ``theta_i`` for every frame with ``t_frame >= t``, deg.
+    """
+
+    t: float
+    imu: int
+    angle_deg: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything that defines one simulated recording (see the module docstring for the model).
+
+    Per-segment tuples have one entry per segment. Lists are accepted and stored as tuples.
+
+    Attributes
+    ----------
+    name : str
+        Recording name (meta ``name``).
+    n_segments : int
+        Number of segments and IMUs.
+    lengths : tuple of float, optional
+        Segment lengths, m; default ``0.75 m`` split equally.
+    rate_hz : float
+        Frame rate, Hz.
+    duration : float
+        Length of the recording including the calibration window, s. Frames are at
+        ``t = k / rate_hz``, ``k = 0 .. round(duration * rate_hz)``.
+    straight_until : float
+        End of the straight, drift-free calibration window (``t <= straight_until``), s.
+    motion : {"static", "dynamic", "random"}
+        Held poses with smooth transitions, smooth band-limited random motion, or i.i.d.
+        random held poses.
+    poses : tuple of tuple of float, optional
+        ``"static"`` poses, each flat ``(dx1, dy1, dx2, dy2, ...)``, rad; default the Table-I-like
+        sweep, every segment bent by -30..30 deg in 7.5 deg steps in its x-z plane.
+    hold : float
+        Time each static/random pose is held, s.
+    transition : float
+        Min-jerk transition into each pose (and the dynamic ramp-in), s.
+    max_bend_deg : float
+        Largest bending angle ``|q_i|`` per segment of random and dynamic motion, deg.
+    motion_bandwidth_hz : float
+        Highest frequency of the dynamic motion, Hz.
+    base_orientation_wxyz : tuple of 4 float
+        ``R_W_0`` as a quaternion (normalised).
+    imu_s : tuple of float, optional
+        IMU arc fraction per segment, in (0, 1]; default 1.
+    imu_mount_wxyz : tuple of 4-tuples, optional
+        ``R_mount_i = R_Si_imu`` per IMU (normalised); default identity.
+    drift_rate_deg_per_min : float
+        Magnitude of every IMU's linear drift ramp, deg/min (random sign per IMU).
+    drift_walk_deg_per_sqrt_min : float
+        Random-walk intensity of the drift, deg/sqrt(min).
+    jumps : tuple of DriftJump
+        Scripted drift jumps.
+    random_jumps : int
+        Additional jumps at uniform random times after the calibration window, on random IMUs.
+    jump_deg : float
+        Magnitude of random jumps, deg (random sign).
+    noise_deg : float
+        Std per axis of the rotation-vector noise of the IMU reports, deg.
+    flip_quat_signs : bool
+        Give every reported IMU quaternion a random sign (readers must handle both hemispheres).
+    raw : bool
+        Also write raw gyro, accelerometer and magnetometer columns.
+    gyro_noise : float
+        Gyro white-noise std per axis, rad/s.
+    gyro_bias : float
+        Std per axis of the constant gyro bias of every IMU, rad/s.
+    accel_noise : float
+        Accelerometer white-noise std per axis, m/s^2.
+    mag_noise : float
+        Magnetometer white-noise std per axis, uT.
+    mag_dropout : float
+        Magnetometer loss (cells 0.0) during this many seconds before every jump, s.
+    tendons : bool
+        Write three tendon lengths per segment and declare them in the meta.
+    tendon_radius : float
+        Distance of the tendons from the backbone, m.
+    tendon_noise : float
+        Std of the tendon length noise, m.
+    mocap : bool
+        Write motion-capture poses ``mc_base`` and ``mc_seg{i}``.
+    mocap_occlusion : float
+        Fraction of frames blanked (NaN) per mocap body, in [0, 1).
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+    """
+
+    name: str = "sim"
+    n_segments: int = 2
+    lengths: tuple[float, ...] | None = None
+    rate_hz: float = 20.0
+    duration: float = 60.0
+    straight_until: float = 2.0
+    motion: str = "static"
+    poses: tuple[tuple[float, ...], ...] | None = None
+    hold: float = 10.0
+    transition: float = 2.0
+    max_bend_deg: float = 40.0
+    motion_bandwidth_hz: float = 0.2
+    base_orientation_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    imu_s: tuple[float, ...] | None = None
+    imu_mount_wxyz: tuple[tuple[float, float, float, float], ...] | None = None
+    drift_rate_deg_per_min: float = 1.0
+    drift_walk_deg_per_sqrt_min: float = 0.2
+    jumps: tuple[DriftJump, ...] = ()
+    random_jumps: int = 0
+    jump_deg: float = 25.0
+    noise_deg: float = 0.3
+    flip_quat_signs: bool = True
+    raw: bool = False
+    gyro_noise: float = 0.005
+    gyro_bias: float = 0.003
+    accel_noise: float = 0.05
+    mag_noise: float = 0.5
+    mag_dropout: float = 1.0
+    tendons: bool = True
+    tendon_radius: float = 0.03
+    tendon_noise: float = 0.0002
+    mocap: bool = True
+    mocap_occlusion: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        def put(name: str, value: Any) -> None:
+            object.__setattr__(self, name, value)
+
+        n = self.n_segments
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise ValueError(f"n_segments must be a positive integer, got {n!r}")
+        put("n_segments", int(n))
+        if self.lengths is not None:
+            put("lengths", tuple(float(v) for v in self.lengths))
+            if len(self.lengths) != n or any(not v > 0 for v in self.lengths):
+                raise ValueError(f"lengths must be {n} positive numbers (m), got {self.lengths}")
+        for key in ("rate_hz", "motion_bandwidth_hz", "max_bend_deg", "tendon_radius"):
+            if not getattr(self, key) > 0:
+                raise ValueError(f"{key} must be positive, got {getattr(self, key)!r}")
+        if not self.straight_until >= 0:
+            raise ValueError(f"straight_until must be >= 0 s, got {self.straight_until!r}")
+        if not self.duration > self.straight_until:
+            raise ValueError(
+                f"duration ({self.duration} s) must be longer than straight_until "
+                f"({self.straight_until} s)"
+            )
+        if self.motion not in MOTIONS:
+            raise ValueError(f"motion must be one of {MOTIONS}, got {self.motion!r}")
+        if self.poses is not None:
+            put("poses", tuple(tuple(float(v) for v in p) for p in self.poses))
+            if not self.poses or any(len(p) != 2 * n for p in self.poses):
+                raise ValueError(
+                    f"poses must be a non-empty list of flat (dx1, dy1, ...) poses of "
+                    f"{2 * n} numbers (rad) for {n} segments"
+                )
+        if not (self.hold >= 0 and self.transition >= 0 and self.hold + self.transition > 0):
+            raise ValueError("hold and transition must be >= 0 s and not both zero")
+        put("base_orientation_wxyz", _unit_quat(self.base_orientation_wxyz, "base_orientation"))
+        if self.imu_s is not None:
+            put("imu_s", tuple(float(v) for v in self.imu_s))
+            if len(self.imu_s) != n or any(not 0 < v <= 1 for v in self.imu_s):
+                raise ValueError(f"imu_s must be {n} numbers in (0, 1], got {self.imu_s}")
+        if self.imu_mount_wxyz is not None:
+            if len(self.imu_mount_wxyz) != n:
+                raise ValueError(f"imu_mount_wxyz must have {n} quaternions")
+            put(
+                "imu_mount_wxyz",
+                tuple(
+                    _unit_quat(m, f"imu_mount_wxyz[{k}]") for k, m in enumerate(self.imu_mount_wxyz)
+                ),
+            )
+        for key in (
+            "drift_rate_deg_per_min",
+            "drift_walk_deg_per_sqrt_min",
+            "jump_deg",
+            "noise_deg",
+            "gyro_noise",
+            "gyro_bias",
+            "accel_noise",
+            "mag_noise",
+            "mag_dropout",
+            "tendon_noise",
+        ):
+            if not getattr(self, key) >= 0:
+                raise ValueError(f"{key} must be >= 0, got {getattr(self, key)!r}")
+        jumps = []
+        for j in self.jumps:
+            j = j if isinstance(j, DriftJump) else DriftJump(*j)
+            if not 1 <= j.imu <= n or int(j.imu) != j.imu:
+                raise ValueError(f"jump {j}: imu must be an integer in 1..{n}")
+            if not j.t > self.straight_until:
+                raise ValueError(
+                    f"jump {j}: t must be after the calibration window ({self.straight_until} s)"
+                )
+            jumps.append(DriftJump(float(j.t), int(j.imu), float(j.angle_deg)))
+        put("jumps", tuple(jumps))
+        if self.random_jumps < 0 or int(self.random_jumps) != self.random_jumps:
+            raise ValueError(f"random_jumps must be an integer >= 0, got {self.random_jumps!r}")
+        put("random_jumps", int(self.random_jumps))
+        if not 0 <= self.mocap_occlusion < 1:
+            raise ValueError(f"mocap_occlusion must be in [0, 1), got {self.mocap_occlusion!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
+            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+
+    @property
+    def segment_lengths(self) -> Array:
+        """Resolved segment lengths, shape (n,), m."""
+        if self.lengths is None:
+            return np.full(self.n_segments, DEFAULT_TOTAL_LENGTH / self.n_segments)
+        return np.array(self.lengths, dtype=float)
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames, ``round(duration * rate_hz) + 1``."""
+        return int(round(self.duration * self.rate_hz)) + 1
+
+
+def _unit_quat(q: Any, what: str) -> tuple[float, float, float, float]:
+    v = np.asarray(q, dtype=float)
+    norm = float(np.linalg.norm(v)) if v.shape == (4,) else 0.0
+    if not (norm > 1e-9 and np.isfinite(norm)):
+        raise ValueError(f"{what} must be a nonzero finite quaternion (w, x, y, z), got {q!r}")
+    return tuple(float(x) for x in v / norm)  # type: ignore[return-value]
+
+
+def _z_quat(deg: float) -> tuple[float, float, float, float]:
+    """Quaternion ``(w, x, y, z)`` of ``Exp(deg e_z)``."""
+    h = math.radians(deg) / 2.0
+    return (math.cos(h), 0.0, 0.0, math.sin(h))
+
+
+def table_one_poses(n_segments: int, plane_deg: float = 0.0) -> tuple[tuple[float, ...], ...]:
+    """Table-I-like sweep: every segment bent by -30..30 deg (7.5 deg steps) in one plane.
+
+    Parameters
+    ----------
+    n_segments : int
+    plane_deg : float
+        Azimuth of the bending plane in every segment's base frame, deg (0: ``dx`` only).
+
+    Returns
+    -------
+    tuple of tuple of float
+        Nine flat poses ``(dx1, dy1, ..., dxn, dyn)``, rad.
+    """
+    c, s = math.cos(math.radians(plane_deg)), math.sin(math.radians(plane_deg))
+    out = []
+    for k in range(-4, 5):
+        b = math.radians(7.5 * k)
+        out.append(tuple(v for _ in range(n_segments) for v in (b * c, b * s)))
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------------------------
+# Signals
+# --------------------------------------------------------------------------------------------
+def _min_jerk(u: Array) -> Array:
+    """Min-jerk blend ``10u^3 - 15u^4 + 6u^5`` of ``u`` clipped to [0, 1]."""
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+
+
+def _held_poses(sc: Scenario, t: Array, poses: Array) -> Array:
+    """Schedule of held poses (K, n, 2) with min-jerk transitions, shape (frames, n, 2)."""
+    tau = t - sc.straight_until
+    period = sc.hold + sc.transition
+    k = np.floor(np.maximum(tau, 0.0) / period).astype(int)
+    if sc.transition > 0:
+        blend = _min_jerk((tau - k * period) / sc.transition)
+    else:
+        blend = np.ones_like(tau)
+    n_poses = len(poses)
+    cur = poses[k % n_poses]
+    prev = np.where((k > 0)[:, None, None], poses[(k - 1) % n_poses], 0.0)
+    q = prev + blend[:, None, None] * (cur - prev)
+    q[tau <= 0] = 0.0
+    return q
+
+
+def _motion(sc: Scenario, t: Array, rng: np.random.Generator) -> Array:
+    """Configuration ``q(t)``, shape (frames, n, 2), rad; exactly 0 for ``t <= straight_until``."""
+    n = sc.n_segments
+    max_bend = math.radians(sc.max_bend_deg)
+    if sc.motion == "static":
+        poses = sc.poses if sc.poses is not None else table_one_poses(n)
+        return _held_poses(sc, t, np.array(poses, dtype=float).reshape(-1, n, 2))
+    if sc.motion == "random":
+        count = int(math.ceil((sc.duration - sc.straight_until) / (sc.hold + sc.transition))) + 1
+        radius = max_bend * np.sqrt(rng.random((count, n)))
+        azimuth = rng.uniform(-math.pi, math.pi, (count, n))
+        poses = np.stack([radius * np.cos(azimuth), radius * np.sin(azimuth)], axis=-1)
+        return _held_poses(sc, t, poses)
+    # dynamic: sum of sinusoids, std ~ max_bend / 2 per component, smoothly saturated.
+    shape = (n, 2, _N_SINES)
+    freq = rng.uniform(0.1, 1.0, shape) * sc.motion_bandwidth_hz
+    phase = rng.uniform(-math.pi, math.pi, shape)
+    amp = rng.normal(0.0, 1.0, shape)
+    amp /= np.sqrt((amp**2).sum(axis=-1, keepdims=True) / 2.0)  # unit std per component
+    tau = t - sc.straight_until
+    arg = 2.0 * math.pi * freq[None] * tau[:, None, None, None] + phase[None]
+    x = 0.5 * max_bend * np.einsum("fnak,nak->fna", np.sin(arg), amp)
+    ratio = np.linalg.norm(x, axis=-1, keepdims=True) / max_bend
+    safe = np.maximum(ratio, 1e-12)
+    gain = np.where(ratio < 1e-8, 1.0, np.tanh(safe) / safe)  # |gain x| < max_bend, smooth
+    ramp = _min_jerk(tau / sc.transition) if sc.transition > 0 else (tau > 0).astype(float)
+    q = ramp[:, None, None] * gain * x
+    q[tau <= 0] = 0.0
+    return q
+
+
+def _drift(
+    sc: Scenario, t: Array, rng: np.random.Generator
+) -> tuple[Array, tuple[DriftJump, ...], Array]:
+    """Drift ``theta`` (frames, n) in rad, all jumps (scripted then random) and ramp signs."""
+    n = sc.n_segments
+    after = t > sc.straight_until
+    signs = rng.choice([-1.0, 1.0], size=n)
+    ramp = np.radians(sc.drift_rate_deg_per_min) / 60.0 * (t - sc.straight_until)
+    theta = np.where(after[:, None], ramp[:, None] * signs[None, :], 0.0)
+    dt = 1.0 / sc.rate_hz
+    step = np.radians(sc.drift_walk_deg_per_sqrt_min) * math.sqrt(dt / 60.0)
+    inc = rng.normal(0.0, 1.0, (len(t), n)) * step
+    inc[~after] = 0.0
+    theta = theta + np.cumsum(inc, axis=0)
+    # Uniform in (straight_until, duration]: 1 - random() is in (0, 1].
+    jt = sc.straight_until + (sc.duration - sc.straight_until) * (1.0 - rng.random(sc.random_jumps))
+    jimu = rng.integers(1, n + 1, sc.random_jumps)
+    jsign = rng.choice([-1.0, 1.0], size=sc.random_jumps)
+    random_jumps = tuple(
+        DriftJump(float(a), int(b), float(c * sc.jump_deg))
+        for a, b, c in sorted(zip(jt, jimu, jsign, strict=True))
+    )
+    jumps = sc.jumps + random_jumps
+    for j in jumps:
+        theta[t >= j.t, j.imu - 1] += math.radians(j.angle_deg)
+    return theta, jumps, signs
+
+
+def _random_rotations(rng: np.random.Generator, shape: tuple[int, ...], std_deg: float) -> Array:
+    """``Exp(n)``, ``n`` Gaussian rotation vectors (std ``std_deg`` per axis): (*shape, 3, 3)."""
+    return exp_so3(rng.normal(0.0, math.radians(std_deg), shape + (3,)))
+
+
+def _body_rates(R: Array, dt: float) -> Array:
+    """Body angular rates from rotations (frames, ..., 3, 3) by central differences, rad/s."""
+    inc = log_so3(np.swapaxes(R[:-1], -1, -2) @ R[1:]) / dt  # rate over [k, k+1], body frame
+    omega = np.empty(R.shape[:-1])
+    omega[0] = inc[0]
+    omega[-1] = inc[-1]
+    omega[1:-1] = 0.5 * (inc[:-1] + inc[1:])
+    return omega
+
+
+def _second_difference(p: Array, dt: float) -> Array:
+    """Acceleration from positions (frames, ..., 3) by second differences (ends copied)."""
+    a = np.zeros_like(p)
+    if len(p) >= 3:
+        a[1:-1] = (p[2:] - 2.0 * p[1:-1] + p[:-2]) / (dt * dt)
+        a[0] = a[1]
+        a[-1] = a[-2]
+    return a
+
+
+def _magnetic_field() -> Array:
+    """Earth field in W, uT: horizontal part towards +x (north), inclined downwards."""
+    inc = math.radians(MAG_INCLINATION_DEG)
+    return MAG_FIELD_UT * np.array([math.cos(inc), 0.0, -math.sin(inc)])
+
+
+def _jsonable(x: Any) -> Any:
+    """Plain JSON types (tuples to lists), so the meta compares equal after a round trip."""
+    return json.loads(json.dumps(x))
+
+
+# --------------------------------------------------------------------------------------------
+# Simulation
+# --------------------------------------------------------------------------------------------
+def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
+    """Simulate one recording.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    meta : Meta
+        Geometry (lengths, IMU arc fractions and mountings, base orientation, tendons), rate,
+        calibration window ``straight_until``; ``meta.extra["simulation"]`` holds the scenario,
+        the heading references ``heading_rad`` (n,), the gyro biases ``gyro_bias_rad_s`` (n, 3),
+        the ramp signs, all jumps and the magnetic field (uT, W).
+    frames : pandas.DataFrame
+        One row per frame, columns in this order: ``t`` (s); ``imu{i}_qw..qz`` (reported,
+        uncalibrated); if ``raw``, per IMU ``imu{i}_gx..gz`` (rad/s), ``imu{i}_ax..az`` (m/s^2),
+        ``imu{i}_mx..mz`` (uT), sensor frame; if ``tendons``, ``tendon{j}_length`` (m); if
+        ``mocap``, ``mc_base_*`` then ``mc_seg{i}_*`` (``x, y, z`` in m, ``qw..qz``, in W);
+        truth ``gt_seg{i}_dx``, ``gt_seg{i}_dy`` (rad) for every segment, then ``gt_imu{i}_drift``
+        (rad) for every IMU.
+    """
+    sc = scenario
+    n = sc.n_segments
+    N = sc.n_frames
+    dt = 1.0 / sc.rate_hz
+    t = np.arange(N) / sc.rate_hz
+    lengths = sc.segment_lengths
+    imu_s = np.ones(n) if sc.imu_s is None else np.array(sc.imu_s, dtype=float)
+    mounts_wxyz = sc.imu_mount_wxyz or tuple((1.0, 0.0, 0.0, 0.0) for _ in range(n))
+    R_mount = quat_wxyz_to_matrix(np.array(mounts_wxyz, dtype=float))
+    R_W_0 = quat_wxyz_to_matrix(sc.base_orientation_wxyz)
+
+    (
+        rng_motion,
+        rng_heading,
+        rng_drift,
+        rng_noise,
+        rng_sign,
+        rng_raw,
+        rng_tendon,
+        rng_mocap,
+    ) = np.random.default_rng(sc.seed).spawn(8)
+
+    q = _motion(sc, t, rng_motion)  # (N, n, 2)
+    theta, jumps, ramp_signs = _drift(sc, t, rng_drift)  # (N, n)
+    heading = rng_heading.uniform(-math.pi, math.pi, n)
+
+    # Reported orientations R_report = H^T Exp(theta e_z) R_W_imu Exp(noise).
+    R_W_imu = imu_orientations(q, R_W_0, imu_s, R_mount)  # (N, n, 3, 3)
+    R_rep = drift_rotation(-heading) @ drift_rotation(theta) @ R_W_imu
+    if sc.noise_deg > 0:
+        R_rep = R_rep @ _random_rotations(rng_noise, (N, n), sc.noise_deg)
+    quat = matrix_to_quat_wxyz(R_rep)
+    if sc.flip_quat_signs:
+        quat *= rng_sign.choice([-1.0, 1.0], size=(N, n))[..., None]
+
+    names: list[str] = ["t"]
+    blocks: list[Array] = [t[:, None]]
+    for i in range(n):
+        names += imu_columns(i + 1)
+        blocks.append(quat[:, i])
+
+    pose = forward_kinematics(q, lengths, R_W_0)
+    gyro_bias = np.zeros((n, 3))
+    if sc.raw:
+        # Sensor noise streams: bias, gyro, accel, mag (drawn in this order).
+        gyro_bias = rng_raw.normal(0.0, sc.gyro_bias, (n, 3))
+        gyro = _body_rates(R_W_imu, dt) + gyro_bias + rng_raw.normal(0.0, sc.gyro_noise, (N, n, 3))
+        p_imu = pose.p_W_i[:, :-1] + np.einsum(
+            "fnab,fnb->fna", pose.R_W_i[:, :-1], segment_translation(q, lengths, imu_s)
+        )
+        f_W = _second_difference(p_imu, dt) + GRAVITY * E_Z
+        R_T = np.swapaxes(R_W_imu, -1, -2)
+        accel = np.einsum("fnab,fnb->fna", R_T, f_W)
+        accel += rng_raw.normal(0.0, sc.accel_noise, (N, n, 3))
+        mag = np.einsum("fnab,b->fna", R_T, _magnetic_field())
+        mag += rng_raw.normal(0.0, sc.mag_noise, (N, n, 3))
+        for j in jumps:
+            lost = (t >= j.t - sc.mag_dropout) & (t < j.t)
+            mag[lost, j.imu - 1] = 0.0
+        for i in range(n):
+            for prefix, data in (("g", gyro), ("a", accel), ("m", mag)):
+                names += [f"imu{i + 1}_{prefix}{a}" for a in "xyz"]
+                blocks.append(data[:, i])
+
+    tendon_specs: list[tuple[TendonSpec, ...]] = [() for _ in range(n)]
+    if sc.tendons:
+        angles = np.radians(TENDON_ANGLES_DEG)
+        for i in range(n):
+            lens = tendon_lengths(q[:, i], lengths[i], sc.tendon_radius, angles)
+            lens = lens + rng_tendon.normal(0.0, sc.tendon_noise, lens.shape)
+            cols = [f"tendon{3 * i + j + 1}_length" for j in range(len(angles))]
+            tendon_specs[i] = tuple(
+                TendonSpec(c, a, sc.tendon_radius)
+                for c, a in zip(cols, TENDON_ANGLES_DEG, strict=True)
+            )
+            names += cols
+            blocks.append(lens)
+
+    if sc.mocap:
+        R_mc = pose.R_W_i @ _random_rotations(rng_mocap, (N, n + 1), MOCAP_ROT_NOISE_DEG)
+        p_mc = pose.p_W_i + rng_mocap.normal(0.0, MOCAP_POS_NOISE, (N, n + 1, 3))
+        mc = np.concatenate([p_mc, matrix_to_quat_wxyz(R_mc)], axis=-1)  # (N, n + 1, 7)
+        if sc.mocap_occlusion > 0:
+            mc[rng_mocap.random((N, n + 1)) < sc.mocap_occlusion] = np.nan
+        for b in range(n + 1):
+            body = "base" if b == 0 else f"seg{b}"
+            names += [f"mc_{body}_{a}" for a in ("x", "y", "z", "qw", "qx", "qy", "qz")]
+            blocks.append(mc[:, b])
+
+    for i in range(n):
+        names += [f"gt_seg{i + 1}_dx", f"gt_seg{i + 1}_dy"]
+        blocks.append(q[:, i])
+    names += [f"gt_imu{i + 1}_drift" for i in range(n)]
+    blocks.append(theta)
+
+    frames = pd.DataFrame(np.concatenate(blocks, axis=1), columns=names)
+
+    segments = tuple(
+        SegmentSpec(float(lengths[i]), float(imu_s[i]), mounts_wxyz[i], tendon_specs[i])
+        for i in range(n)
+    )
+    sim_info = {
+        "generator": "pcc_estimation.simulate",
+        "scenario": asdict(sc),
+        "heading_rad": heading.tolist(),
+        "gyro_bias_rad_s": gyro_bias.tolist(),
+        "drift_ramp_signs": ramp_signs.tolist(),
+        "jumps": [asdict(j) for j in jumps],
+        "magnetic_field_W_uT": _magnetic_field().tolist(),
+        "mag_dropout_value": 0.0,
+    }
+    meta = Meta(
+        rate_hz=float(sc.rate_hz),
+        robot=RobotSpec(segments, sc.base_orientation_wxyz),
+        calibration=CalibrationSpec(straight_until=float(sc.straight_until)),
+        name=sc.name,
+        extra={"simulation": _jsonable(sim_info)},
+    )
+    return meta, frames
+
+
+def simulate_recording(scenario: Scenario) -> Recording:
+    """Simulate and validate: ``Recording.from_frames(meta, frames, source="<simulated name>")``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    Recording
+    """
+    meta, frames = simulate(scenario)
+    return Recording.from_frames(meta, frames, source=f"<simulated {scenario.name}>")
+
+
+def write_simulation(scenario: Scenario, out_dir: str | Path) -> Path:
+    """Simulate and write the recording folder (``meta.json`` and ``frames.csv``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    out_dir : str or Path
+        Recording folder, created if needed.
+
+    Returns
+    -------
+    Path
+        The folder.
+    """
+    meta, frames = simulate(scenario)
+    Recording.from_frames(meta, frames, source=f"<simulated {scenario.name}>")  # validate first
+    return write_recording(out_dir, meta, frames)
+
+
+# --------------------------------------------------------------------------------------------
+# Presets
+# --------------------------------------------------------------------------------------------
+def _horizontal_poses() -> tuple[tuple[float, ...], ...]:
+    # The sweep in the horizontal plane (dx: rotation about gravity, drift unobservable for
+    # segment 1), then in the vertical plane (dy).
+    return table_one_poses(2, 0.0) + table_one_poses(2, 90.0)
+
+
+SCENARIOS: dict[str, Scenario] = {
+    # Seed static experiment, shortened: nine Table-I poses, 18 s each, ~1 deg/min drift ramps
+    # and one 25 deg jump on IMU 2. 3641 frames.
+    "seed-static": Scenario(
+        name="seed-static",
+        duration=182.0,
+        hold=18.0,
+        transition=2.0,
+        jumps=(DriftJump(t=65.0, imu=2, angle_deg=25.0),),
+        seed=1,
+    ),
+    # Seed dynamic excitation: smooth random motion, same drift and noise, raw signals. 2401 frames.
+    "seed-dynamic": Scenario(
+        name="seed-dynamic",
+        duration=120.0,
+        motion="dynamic",
+        max_bend_deg=35.0,
+        jumps=(DriftJump(t=50.0, imu=2, angle_deg=25.0),),
+        raw=True,
+        seed=2,
+    ),
+    # Three unequal segments, i.i.d. random 3D poses, one random jump. 2401 frames.
+    "three-segment": Scenario(
+        name="three-segment",
+        n_segments=3,
+        lengths=(0.3, 0.25, 0.2),
+        duration=120.0,
+        motion="random",
+        hold=8.0,
+        max_bend_deg=35.0,
+        random_jumps=1,
+        seed=3,
+    ),
+    # Base rotated 90 deg about x: the robot points along -y, horizontally. 3601 frames.
+    "horizontal-base": Scenario(
+        name="horizontal-base",
+        duration=180.0,
+        base_orientation_wxyz=(math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0),
+        poses=_horizontal_poses(),
+        hold=8.0,
+        seed=4,
+    ),
+    # IMUs at mid-segment, boards twisted about the backbone by 14 and -11 deg. 2401 frames.
+    "mid-segment-imus": Scenario(
+        name="mid-segment-imus",
+        duration=120.0,
+        hold=11.0,
+        imu_s=(0.5, 0.5),
+        imu_mount_wxyz=(_z_quat(14.0), _z_quat(-11.0)),
+        seed=5,
+    ),
+}
+
+
+# --------------------------------------------------------------------------------------------
+# Command line
+# --------------------------------------------------------------------------------------------
+_DEFAULT_PRESET = "seed-static"
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``pcc simulate`` options: a preset, then overrides of its fields.
+
+    Every override defaults to None, so only options the user gives change the preset.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+    """
+    g = parser.add_argument_group("scenario")
+    g.add_argument(
+        "--scenario",
+        metavar="NAME",
+        choices=sorted(SCENARIOS),
+        default=None,
+        help=f"preset used as the base, one of {', '.join(sorted(SCENARIOS))} "
+        f"(default {_DEFAULT_PRESET}); the options below override it",
+    )
+    g.add_argument("--name", default=None, help="recording name (default: the preset's)")
+    g.add_argument(
+        "--segments",
+        type=int,
+        metavar="N",
+        default=None,
+        help="number of segments and IMUs; per-segment preset values that no longer fit are "
+        "reset to their defaults and preset jumps on missing IMUs are dropped",
+    )
+    g.add_argument(
+        "--length", type=float, metavar="M", default=None, help="total length, m, split equally"
+    )
+    g.add_argument("--rate", type=float, metavar="HZ", default=None, help="frame rate, Hz")
+    g.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        default=None,
+        help="recording length including the calibration window, s",
+    )
+    g.add_argument(
+        "--straight-until",
+        type=float,
+        metavar="S",
+        default=None,
+        help="end of the straight, drift-free calibration window, s",
+    )
+    g.add_argument(
+        "--motion",
+        choices=MOTIONS,
+        default=None,
+        help="static: held poses (Table-I sweep); dynamic: smooth random motion; "
+        "random: i.i.d. random held poses",
+    )
+    g.add_argument("--hold", type=float, metavar="S", default=None, help="time per held pose, s")
+    g.add_argument(
+        "--transition",
+        type=float,
+        metavar="S",
+        default=None,
+        help="smooth transition between poses (and dynamic ramp-in), s",
+    )
+    g.add_argument(
+        "--max-bend",
+        type=float,
+        metavar="DEG",
+        default=None,
+        help="largest bending angle per segment of random/dynamic motion, deg",
+    )
+    g.add_argument(
+        "--bandwidth",
+        type=float,
+        metavar="HZ",
+        default=None,
+        help="highest frequency of dynamic motion, Hz",
+    )
+    g.add_argument(
+        "--base-wxyz",
+        type=float,
+        nargs=4,
+        metavar=("W", "X", "Y", "Z"),
+        default=None,
+        help="base orientation R_W_0 as a quaternion (w, x, y, z)",
+    )
+    g.add_argument(
+        "--imu-s",
+        type=float,
+        nargs="+",
+        metavar="S",
+        default=None,
+        help="IMU arc fraction in (0, 1]: one value for all segments or one per segment",
+    )
+    g.add_argument(
+        "--drift-rate",
+        type=float,
+        metavar="DEG_PER_MIN",
+        default=None,
+        help="magnitude of each IMU's linear drift ramp, deg/min (random sign per IMU)",
+    )
+    g.add_argument(
+        "--drift-walk",
+        type=float,
+        metavar="DEG_PER_SQRT_MIN",
+        default=None,
+        help="random-walk intensity of the drift, deg/sqrt(min)",
+    )
+    g.add_argument(
+        "--jump",
+        type=float,
+        nargs=3,
+        action="append",
+        metavar=("T", "IMU", "DEG"),
+        default=None,
+        help="drift jump of DEG deg on IMU (1-based) at T s; repeatable; replaces the preset's "
+        "scripted jumps",
+    )
+    g.add_argument(
+        "--no-jumps",
+        action="store_true",
+        default=None,
+        help="drop the preset's scripted jumps",
+    )
+    g.add_argument(
+        "--random-jumps",
+        type=int,
+        metavar="N",
+        default=None,
+        help="number of extra jumps at random times and IMUs after calibration",
+    )
+    g.add_argument(
+        "--jump-deg",
+        type=float,
+        metavar="DEG",
+        default=None,
+        help="magnitude of random jumps, deg (random sign)",
+    )
+    g.add_argument(
+        "--noise",
+        type=float,
+        metavar="DEG",
+        default=None,
+        help="orientation noise of the IMU reports, deg std per axis",
+    )
+    g.add_argument(
+        "--raw",
+        action="store_const",
+        const=True,
+        default=None,
+        help="also write raw gyro (rad/s), accelerometer (m/s^2) and magnetometer (uT) columns",
+    )
+    g.add_argument(
+        "--no-mocap",
+        dest="mocap",
+        action="store_const",
+        const=False,
+        default=None,
+        help="do not write motion-capture columns",
+    )
+    g.add_argument(
+        "--occlusion",
+        type=float,
+        metavar="FRACTION",
+        default=None,
+        help="fraction of motion-capture frames blanked per body, in [0, 1)",
+    )
+    g.add_argument(
+        "--no-tendons",
+        dest="tendons",
+        action="store_const",
+        const=False,
+        default=None,
+        help="do not write tendon length columns",
+    )
+    g.add_argument("--seed", type=int, default=None, help="random seed (integer >= 0)")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """Build the scenario of parsed ``pcc simulate`` options (see :func:`add_scenario_arguments`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+
+    Returns
+    -------
+    Scenario
+        The preset (``--scenario``, default ``seed-static``) with the given options replaced.
+
+    Raises
+    ------
+    ValueError
+        For inconsistent options (e.g. a jump on an IMU that does not exist).
+    """
+    base = SCENARIOS[getattr(args, "scenario", None) or _DEFAULT_PRESET]
+
+    def get(name: str) -> Any:
+        return getattr(args, name, None)
+
+    changes: dict[str, Any] = {}
+    simple = {
+        "name": "name",
+        "rate": "rate_hz",
+        "duration": "duration",
+        "straight_until": "straight_until",
+        "motion": "motion",
+        "hold": "hold",
+        "transition": "transition",
+        "max_bend": "max_bend_deg",
+        "bandwidth": "motion_bandwidth_hz",
+        "drift_rate": "drift_rate_deg_per_min",
+        "drift_walk": "drift_walk_deg_per_sqrt_min",
+        "random_jumps": "random_jumps",
+        "jump_deg": "jump_deg",
+        "noise": "noise_deg",
+        "raw": "raw",
+        "mocap": "mocap",
+        "occlusion": "mocap_occlusion",
+        "tendons": "tendons",
+        "seed": "seed",
+    }
+    for arg, key in simple.items():
+        if get(arg) is not None:
+            changes[key] = get(arg)
+    n = base.n_segments if get("segments") is None else get("segments")
+    if n != base.n_segments:
+        changes["n_segments"] = n
+        if base.lengths is not None:
+            changes["lengths"] = (sum(base.lengths) / n,) * n
+        for key in ("imu_s", "imu_mount_wxyz", "poses"):
+            value = getattr(base, key)
+            if value is not None and (
+                len(value) != n if key != "poses" else len(value[0]) != 2 * n
+            ):
+                changes[key] = None
+        changes["jumps"] = tuple(j for j in base.jumps if j.imu <= n)
+    if get("length") is not None:
+        changes["lengths"] = (get("length") / n,) * n
+    if get("base_wxyz") is not None:
+        changes["base_orientation_wxyz"] = tuple(get("base_wxyz"))
+    if get("imu_s") is not None:
+        s = tuple(get("imu_s"))
+        if len(s) == 1:
+            s = s * n
+        if len(s) != n:
+            raise ValueError(f"--imu-s needs 1 or {n} values, got {len(s)}")
+        changes["imu_s"] = s
+    if get("no_jumps"):
+        changes["jumps"] = ()
+    if get("jump") is not None:
+        jumps = []
+        for t, imu, deg in get("jump"):
+            if imu != int(imu):
+                raise ValueError(f"--jump {t:g} {imu:g} {deg:g}: IMU must be an integer index")
+            jumps.append(DriftJump(t=float(t), imu=int(imu), angle_deg=float(deg)))
+        changes["jumps"] = tuple(jumps)
+    return replace(base, **changes)
