@@ -502,7 +502,9 @@ def _validate(meta: Meta, raw: pd.DataFrame, skip_bad: bool, source: str) -> Rec
             mark(
                 np.array([r]),
                 "t",
-                lambda _r, tr=t[r], lt=last: f"time {tr!r} is not after the previous {lt!r}",
+                lambda _r, tr=float(t[r]), lt=float(last): (
+                    f"time {tr!r} is not after the previous {lt!r}"
+                ),
             )
         else:
             last = t[r]

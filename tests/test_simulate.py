@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -383,12 +382,12 @@ def test_invalid_scenarios_raise(kwargs: dict) -> None:
         Scenario(**kwargs)
 
 
-def test_long_simulation_is_fast() -> None:
+def test_long_simulation() -> None:
+    """10 min at 100 Hz with raw signals: right size, finite everywhere (speed: pcc bench)."""
     sc = Scenario(duration=600.0, rate_hz=100.0, motion="dynamic", raw=True, random_jumps=3)
-    start = time.perf_counter()
     _, f = simulate(sc)
     assert len(f) == 60001
-    assert time.perf_counter() - start < 5.0
+    assert np.isfinite(f.drop(columns=[c for c in f.columns if c.startswith("mc_")])).all().all()
 
 
 def _parse(argv: list[str]) -> Scenario:

@@ -168,6 +168,10 @@ class ReferenceParams:
     tol: float = 1e-9  # stop when the residual norm |Delta R| (Frobenius) falls below this
     step_tol: float = 1e-10  # ... or when the update |Delta q| (rad) falls below this
     max_iter: int = 100  # iteration cap; reaching it is reported as non-convergence
+    # Pseudo-inverse cut-off: singular values of J below rcond * the largest are dropped, so a
+    # direction the reading does not determine (drift where it looks like bending) is not
+    # stepped along, instead of diverging on noise.
+    rcond: float = 1e-2
 
 
 def _seg_rotation_and_jacobian(dx: float, dy: float, s: float) -> tuple[Array, Array, Array]:
@@ -258,16 +262,23 @@ def _rotation_to_q_single(N: Array, s: float) -> tuple[float, float]:
     return f * vy / s, -f * vx / s
 
 
-def _solve_sym3(A: list[list[float]], b: list[float]) -> tuple[float, float, float]:
-    """Solve a 3x3 symmetric system by cofactors (scalar code: numpy's LAPACK call costs more
-    than the arithmetic at this size). Singular systems give inf/NaN, caught by the caller."""
+def _solve_sym3(
+    A: list[list[float]], b: list[float], min_ratio: float
+) -> tuple[float, float, float] | None:
+    """Solve a 3x3 symmetric positive semi-definite system by cofactors (scalar code: numpy's
+    LAPACK call costs more than the arithmetic at this size).
+
+    Returns None when ``det(A) / tr(A)^3 <= min_ratio``: that ratio bounds
+    ``lambda_min / lambda_max`` from below, so None flags a possibly ill-conditioned system.
+    """
     (a, b_, c), (_, d, e), (_, _, f) = A
     c00 = d * f - e * e
     c01 = c * e - b_ * f
     c02 = b_ * e - c * d
     det = a * c00 + b_ * c01 + c * c02
-    if det == 0.0:
-        return math.nan, math.nan, math.nan
+    tr = a + d + f
+    if not det > min_ratio * tr * tr * tr:
+        return None
     c11 = a * f - c * c
     c12 = b_ * c - a * e
     c22 = a * d - b_ * b_
@@ -338,7 +349,10 @@ def reference_solve(
         J[0] = Ru.reshape(9)
         J[1] = Rv.reshape(9)
         J[2] = (G @ R).reshape(9)
-        e0, e1, e2 = _solve_sym3((J @ J.T).tolist(), (J @ r).tolist())
+        sol = _solve_sym3((J @ J.T).tolist(), (J @ r).tolist(), params.rcond**2)
+        if sol is None:  # ill-conditioned: the truncated-SVD pseudo-inverse of seed eq. 10
+            sol = np.linalg.lstsq(J.T, r, rcond=params.rcond)[0].tolist()
+        e0, e1, e2 = sol
         k = params.gain
         dx += k * e0
         dy += k * e1

@@ -1,0 +1,114 @@
+"""The pcc command line, end to end on small simulated recordings."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from pcc_estimation.cli import main
+
+
+@pytest.fixture
+def rec_dir(tmp_path):
+    out = tmp_path / "rec"
+    argv = ["simulate", "--out", str(out), "--duration", "12", "--hold", "3", "--seed", "3"]
+    assert main(argv) == 0
+    return out
+
+
+def test_simulate_reprocess_evaluate(rec_dir, tmp_path, capsys):
+    for name in ("baseline", "reference", "closed-form"):
+        est = tmp_path / f"{name}.csv"
+        assert main(["reprocess", str(rec_dir), "--estimator", name, "--out", str(est)]) == 0
+        df = pd.read_csv(est)
+        frames = pd.read_csv(rec_dir / "frames.csv")
+        assert len(df) == len(frames)
+        assert (df["t"] == frames["t"]).all()
+        for col in ("seg1_dx", "seg2_dy", "imu1_drift", "imu2_drift", "tip_x", "tip_y", "tip_z"):
+            assert col in df.columns
+    capsys.readouterr()
+    figs = tmp_path / "figs"
+    est = str(tmp_path / "closed-form.csv")
+    assert main(["evaluate", str(rec_dir), est, "--figures", str(figs)]) == 0
+    out = capsys.readouterr().out
+    assert "tip_err_pct" in out and "drift_err_deg" in out
+    assert (figs / "tip_error.png").stat().st_size > 1000
+
+
+def test_compare_on_recordings(rec_dir, tmp_path, capsys):
+    out = tmp_path / "cmp"
+    assert main(["compare", str(rec_dir), "--out", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    for name in ("baseline", "reference", "closed-form"):
+        assert name in text
+    summary = pd.read_csv(out / "summary.csv")
+    assert set(summary["estimator"]) == {"baseline", "reference", "closed-form"}
+    assert (out / "rec.shapes.png").exists()
+
+
+def test_compare_numbers_match_evaluate(rec_dir, tmp_path, capsys):
+    out = tmp_path / "cmp"
+    assert main(["compare", str(rec_dir), "--out", str(out), "--estimators", "closed-form"]) == 0
+    summary = pd.read_csv(out / "summary.csv")
+    capsys.readouterr()
+    assert main(["evaluate", str(rec_dir), str(out / "rec.closed-form.csv")]) == 0
+    lines = dict(line.split() for line in capsys.readouterr().out.splitlines()[1:])
+    assert float(lines["tip_err_pct"]) == pytest.approx(summary["tip_err_pct"][0], abs=0.006)
+
+
+@pytest.mark.parametrize(
+    ("argv", "pattern"),
+    [
+        (
+            ["reprocess", "/no/such/rec", "--estimator", "baseline", "--out", "x.csv"],
+            "not a recording",
+        ),
+        (["evaluate", "/no/such/rec", "x.csv"], "not a recording folder"),
+    ],
+)
+def test_errors_are_one_line(argv, pattern, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("pcc: error:") and pattern in err and "\n" not in err
+    assert "Traceback" not in err
+
+
+def test_bad_row_stops_or_is_skipped(rec_dir, tmp_path, capsys):
+    df = pd.read_csv(rec_dir / "frames.csv", dtype=str)
+    df.loc[100, "imu2_qz"] = "garbage"
+    df.to_csv(rec_dir / "frames.csv", index=False)
+    est = tmp_path / "e.csv"
+    argv = ["reprocess", str(rec_dir), "--estimator", "closed-form", "--out", str(est)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "row 101 (line 102), column imu2_qz: not a number ('garbage')" in err
+    assert main([*argv, "--skip-bad"]) == 0
+    err = capsys.readouterr().err
+    assert "skipped 1 bad row(s)" in err
+    out = pd.read_csv(est)
+    assert out["seg1_dx"].isna().sum() == 1 and pd.isna(out.loc[100, "seg2_dy"])
+
+
+def test_bad_param_is_reported(rec_dir, capsys):
+    argv = ["reprocess", str(rec_dir), "--estimator", "reference", "--out", "x.csv"]
+    assert main([*argv, "--param", "gian=0.3"]) == 2
+    assert "no parameter 'gian'" in capsys.readouterr().err
+
+
+def test_calibrate_prints_alignment(rec_dir, capsys):
+    assert main(["calibrate", str(rec_dir)]) == 0
+    out = capsys.readouterr().out
+    assert "imu1: alignment" in out and "imu2: alignment" in out
+
+
+def test_bench_quick(capsys):
+    assert main(["bench", "--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "closed-form offline, segment-frames/s" in out and "reference step latency" in out
+
+
+def test_help_states_assumptions(capsys):
+    with pytest.raises(SystemExit):
+        main(["reprocess", "--help"])
+    out = capsys.readouterr().out
+    assert "closed-form:" in out and "No drift model" in out

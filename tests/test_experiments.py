@@ -1,0 +1,82 @@
+"""Smoke tests of the ``experiments/`` scripts: each ``main(argv)`` on a tiny input."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pandas as pd
+import pytest
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def _load(name: str) -> ModuleType:
+    """Import a script from ``experiments/`` (not a package) by its file path."""
+    path = EXPERIMENTS / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"experiments_{name}", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses resolve annotations through sys.modules
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def fig6() -> ModuleType:
+    return _load("fig6_drift_sweep")
+
+
+@pytest.fixture(scope="module")
+def table1() -> ModuleType:
+    return _load("table1_static_sweep")
+
+
+def test_fig6_small_grid(fig6: ModuleType, tmp_path: Path, capsys) -> None:
+    argv = ["--out", str(tmp_path), "--samples", "10", "--drifts", "0", "45"]
+    assert fig6.main(argv + ["--reference-stride", "3"]) == 0
+    for name in ("fig6.csv", "fig6_mean_error.png", "fig6_heatmap.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    table = pd.read_csv(tmp_path / "fig6.csv")
+    assert set(table.estimator) == {"baseline", "closed-form", "reference"}
+    assert sorted(set(table.drift_deg)) == [0.0, 45.0]
+    aware = table[table.estimator.isin(["closed-form", "reference"])]
+    assert (aware.max_err_rad < 1e-6).all()
+    base = table[table.estimator == "baseline"].set_index("drift_deg")
+    assert base.loc[0.0, "max_err_rad"] < 1e-12
+    # This convention's baseline error is exactly sin(theta / 2) |q|.
+    assert base.loc[45.0, "slope_lsq"] == pytest.approx(base.loc[45.0, "slope_theory"], rel=1e-9)
+    assert "check passed" in capsys.readouterr().out
+
+
+def test_fig6_check_fails_on_impossible_tolerance(fig6: ModuleType, tmp_path: Path) -> None:
+    argv = ["--out", str(tmp_path), "--samples", "6", "--drifts", "0", "20", "--tol", "0"]
+    assert fig6.main(argv + ["--reference-stride", "0"]) == 1
+
+
+def test_fig6_full_square_grid(fig6: ModuleType) -> None:
+    assert len(fig6.joint_grid(10, 2.0, full_square=True).q) == 100
+    disk = fig6.joint_grid(10, 2.0)
+    assert 0 < len(disk.q) < 100
+    assert disk.image(disk.q[:, 0]).shape == (10, 10)
+
+
+def test_table1_small_sweep(table1: ModuleType, tmp_path: Path, capsys) -> None:
+    argv = ["--out", str(tmp_path), "--angles", "-30", "0", "30", "--hold", "2"]
+    argv += ["--transition", "1", "--straight-until", "1"]
+    assert table1.main(argv) == 0
+    table = pd.read_csv(tmp_path / "table1.csv")
+    summary = pd.read_csv(tmp_path / "summary.csv")
+    assert list(table.angle_deg) == [-30.0, 0.0, 30.0]
+    for name in ("baseline", "reference", "closed-form"):
+        for i in (1, 2):
+            assert table[f"{name}_seg{i}_dR"].notna().all()
+            assert (table[f"{name}_seg{i}_err_cm"] >= 0).all()
+    assert list(summary.estimator) == ["baseline", "reference", "closed-form"]
+    pct = summary.set_index("estimator").holds_tip_err_pct
+    # A 25 deg jump on IMU 2: the drift-aware estimators must beat the drift-blind baseline.
+    assert pct["closed-form"] < pct["baseline"]
+    assert pct["reference"] < pct["baseline"]
+    assert "closed-form" in capsys.readouterr().out
