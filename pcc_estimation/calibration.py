@@ -88,7 +88,7 @@ def mean_rotation(R: ArrayLike) -> tuple[NDArray[np.float64], float]:
     spread_deg : float
         RMS geodesic angle of the samples from the mean, deg.
     """
-    rot = Rotation.from_matrix(np.asarray(R, dtype=float))
+    rot = Rotation.from_matrix(np.array(R, dtype=float))  # a copy: scipy < 1.15 needs writable
     mean = rot.mean()
     spread = np.sqrt(np.mean((mean.inv() * rot).magnitude() ** 2))
     return mean.as_matrix(), float(np.degrees(spread))

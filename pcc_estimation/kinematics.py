@@ -231,7 +231,7 @@ def quat_wxyz_to_matrix(quat_wxyz: ArrayLike) -> Array:
 def matrix_to_quat_wxyz(R: ArrayLike) -> Array:
     """Unit quaternions ``(w, x, y, z)`` with ``w >= 0`` from rotation matrices (..., 3, 3)."""
     R = np.asarray(R, dtype=float)
-    flat = R.reshape(-1, 3, 3)
+    flat = np.array(R.reshape(-1, 3, 3))  # a writable copy: scipy < 1.15 rejects read-only
     quat = Rotation.from_matrix(flat).as_quat(canonical=True, scalar_first=True)
     return quat.reshape(R.shape[:-2] + (4,))
 
