@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from .estimators.base import estimate_columns
 from .kinematics import backbone_points, forward_kinematics, quat_wxyz_to_matrix
 from .recording import Recording
 
@@ -140,10 +141,7 @@ def estimate_lengths(est: pd.DataFrame, nominal: Sequence[float] | Array) -> Arr
 
 def required_columns(n: int) -> list[str]:
     """Columns every estimates table of an ``n``-segment robot must have, in file order."""
-    cols = ["t"]
-    cols += [f"seg{i}_d{a}" for i in range(1, n + 1) for a in "xy"]
-    cols += [f"imu{i}_drift" for i in range(1, n + 1)]
-    return cols + ["tip_x", "tip_y", "tip_z"]
+    return estimate_columns(n)
 
 
 def check_estimates(est: pd.DataFrame, rec: Recording, source: str = "estimates") -> None:

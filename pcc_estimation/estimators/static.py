@@ -97,6 +97,16 @@ class _ChainEstimator(Estimator):
     ) -> tuple[Array, float, dict[str, float]]:
         raise NotImplementedError
 
+    def _start_batch(
+        self, recording: Recording, calibration: Calibration | None
+    ) -> tuple[Calibration, Array, Array]:
+        """Reset for a vectorised ``run``: calibration, world orientations (F, n, 3, 3), valid
+        mask (F,)."""
+        cal = calibrate(recording) if calibration is None else calibration
+        self.reset(cal)
+        R_W_imu, ok = _world_orientations(recording, cal)
+        return cal, R_W_imu, ok
+
     def _step(self, state: ChainState, t: float, R_W_imu: Array) -> tuple[ChainState, Estimate]:
         # The live path: one frame, scalar-lean helpers (numpy's per-call overhead dominates
         # 3x3 work); ``run`` overrides use the vectorised kernels, and the tests hold both to
@@ -141,9 +151,7 @@ class BaselineEstimator(_ChainEstimator):
         self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
     ):
         """Vectorised over frames; same numbers as stepping frame by frame."""
-        cal = calibrate(recording) if calibration is None else calibration
-        self.reset(cal)
-        R_W_imu, ok = _world_orientations(recording, cal)
+        cal, R_W_imu, ok = self._start_batch(recording, calibration)
         F, n = len(recording), cal.n
         q = np.full((F, n, 2), np.nan)
         R_prev = np.broadcast_to(cal.R_W_0, (ok.sum(), 3, 3))
@@ -582,9 +590,7 @@ class ClosedFormEstimator(_ChainEstimator):
         self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
     ):
         """Vectorised over frames; same numbers as stepping frame by frame."""
-        cal = calibrate(recording) if calibration is None else calibration
-        self.reset(cal)
-        R_W_imu, ok = _world_orientations(recording, cal)
+        cal, R_W_imu, ok = self._start_batch(recording, calibration)
         F, n = len(recording), cal.n
         q = np.full((F, n, 2), np.nan)
         drift = np.full((F, n), np.nan)
