@@ -9,6 +9,7 @@ import dataclasses
 from typing import Any
 
 from .base import Estimate, Estimator, Frame, estimate_columns, frames_of
+from .graph import GraphEstimator, SmootherEstimator
 from .static import BaselineEstimator, ClosedFormEstimator, ReferenceEstimator
 
 __all__ = [
@@ -24,7 +25,14 @@ __all__ = [
 
 #: CLI name -> estimator class, in the order ``pcc compare`` reports them.
 ESTIMATORS: dict[str, type[Estimator]] = {
-    cls.name: cls for cls in (BaselineEstimator, ReferenceEstimator, ClosedFormEstimator)
+    cls.name: cls
+    for cls in (
+        BaselineEstimator,
+        ReferenceEstimator,
+        ClosedFormEstimator,
+        GraphEstimator,
+        SmootherEstimator,
+    )
 }
 
 
@@ -45,7 +53,12 @@ def parse_params(name: str, values: dict[str, Any]) -> Any:
         if key not in fields:
             raise ValueError(f"{name} has no parameter {key!r} (valid: {', '.join(fields)})")
         default = getattr(cls(), key)
-        if isinstance(value, str) and not isinstance(default, str):
+        if isinstance(value, str) and isinstance(default, bool):
+            low = value.strip().lower()
+            if low not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
+                raise ValueError(f"{name} parameter {key}: not a boolean: {value!r}")
+            value = low in ("1", "true", "yes", "on")
+        elif isinstance(value, str) and not isinstance(default, str):
             try:
                 value = type(default)(float(value)) if default is not None else float(value)
             except ValueError:

@@ -1,0 +1,318 @@
+"""Error functions and factor builders (see the package docstring).
+
+Every Python callback costs: a fixed-lag smoother relinearises its whole window when it
+marginalises, so the error functions here use plain numpy on 3x3 matrices (Rodrigues written out,
+no scipy objects) and compute Jacobians only when gtsam asks for them.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+#: ``d w / d q`` for the bending rotation vector ``w = [-dy, dx, 0]`` (conventions.md).
+B_BEND = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 0.0]])
+_E_Z = np.array([0.0, 0.0, 1.0])
+_I3 = np.eye(3)
+
+# Segments per frame the key layout leaves room for.
+_MAX_SEGMENTS = 1000
+
+
+def q_key(i: int, k: int) -> int:
+    """Key of ``q_i`` (0-based segment i) at frame k."""
+    return gtsam.symbol("q", k * _MAX_SEGMENTS + i)
+
+
+def drift_key(i: int, k: int) -> int:
+    """Key of ``theta_i`` (0-based IMU i) at frame k."""
+    return gtsam.symbol("d", k * _MAX_SEGMENTS + i)
+
+
+def velocity_key(i: int, k: int) -> int:
+    """Key of ``v_i = dq_i/dt`` (0-based segment i) at frame k."""
+    return gtsam.symbol("v", k * _MAX_SEGMENTS + i)
+
+
+# --------------------------------------------------------------------------------------------
+# Lean SO(3)
+# --------------------------------------------------------------------------------------------
+def _coeffs(t2: float) -> tuple[float, float, float]:
+    """``sin t / t``, ``(1 - cos t) / t^2``, ``(t - sin t) / t^3`` from ``t^2`` (series < 1e-2)."""
+    if t2 < 1e-4:
+        return (
+            1.0 - t2 / 6.0 + t2 * t2 / 120.0,
+            0.5 - t2 / 24.0 + t2 * t2 / 720.0,
+            1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
+        )
+    t = math.sqrt(t2)
+    s = math.sin(t)
+    return s / t, 2.0 * math.sin(0.5 * t) ** 2 / t2, (t - s) / (t2 * t)
+
+
+def _skew(w0: float, w1: float, w2: float) -> Array:
+    return np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
+
+
+def rodrigues(w: Array) -> Array:
+    """``Exp(w)`` for one rotation vector (3,), rad -> (3, 3)."""
+    w0, w1, w2 = float(w[0]), float(w[1]), float(w[2])
+    a, b, _ = _coeffs(w0 * w0 + w1 * w1 + w2 * w2)
+    K = _skew(w0, w1, w2)
+    return _I3 + a * K + b * (K @ K)
+
+
+def right_jacobian(w: Array) -> Array:
+    """Right Jacobian of SO(3): ``Exp(w + d) ~ Exp(w) Exp(J_r(w) d)``, (3,) -> (3, 3)."""
+    w0, w1, w2 = float(w[0]), float(w[1]), float(w[2])
+    _, b, c = _coeffs(w0 * w0 + w1 * w1 + w2 * w2)
+    K = _skew(w0, w1, w2)
+    return _I3 - b * K + c * (K @ K)
+
+
+def so3_log(R: Array) -> Array:
+    """``Log(R)`` for one rotation (3, 3) -> (3,), rad (atan2 form, exact near 0; near pi via
+    the symmetric part)."""
+    v0 = 0.5 * (R[2, 1] - R[1, 2])
+    v1 = 0.5 * (R[0, 2] - R[2, 0])
+    v2 = 0.5 * (R[1, 0] - R[0, 1])
+    s = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    t = math.atan2(s, c)
+    if t < math.pi - 1e-2:
+        f = 1.0 / _coeffs(t * t)[0]
+        return np.array([f * v0, f * v1, f * v2])
+    # Near pi: R + R^T = 2 cos t I + 2 (1 - cos t) u u^T gives the axis; the antisymmetric part
+    # only its sign.
+    B = 0.5 * (R + R.T) - c * _I3
+    j = int(np.argmax(np.diag(B)))
+    u = B[:, j] / math.sqrt(max(B[j, j], 1e-300))
+    if u @ np.array([v0, v1, v2]) < 0:
+        u = -u
+    return t * u / np.linalg.norm(u)
+
+
+def left_jacobian_inverse(e: Array) -> Array:
+    """``J_l^{-1}(e)``: ``Log(Exp(a) Exp(e)) ~ e + J_l^{-1}(e) a``, (3,) -> (3, 3)."""
+    e0, e1, e2 = float(e[0]), float(e[1]), float(e[2])
+    t2 = e0 * e0 + e1 * e1 + e2 * e2
+    if t2 < 1e-4:
+        c = 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0
+    else:
+        t = math.sqrt(t2)
+        c = 1.0 / t2 - (1.0 + math.cos(t)) / (2.0 * t * math.sin(t))
+    K = _skew(e0, e1, e2)
+    return _I3 - 0.5 * K + c * (K @ K)
+
+
+# --------------------------------------------------------------------------------------------
+# IMU orientation factor
+# --------------------------------------------------------------------------------------------
+def imu_orientation_error(
+    R_measured: Array,
+    R_W_0: Array,
+    imu_s: float,
+    R_mount: Array,
+    this: gtsam.CustomFactor,
+    values: gtsam.Values,
+    H: list[Array] | None,
+) -> Array:
+    """Residual of IMU i's calibrated orientation reading (keys ``q_1..q_i, theta_i``).
+
+    The model (conventions.md, "Chain" and "Drift") is
+
+        R_hat = Exp(theta e_z) R_W_0 R(q_1) ... R(q_{i-1}) R(s_i q_i) R_mount_i
+
+    and the residual ``e = Log(R_hat^T R_measured)`` is the rotation from the prediction to the
+    reading, in the IMU frame: for a reading ``R_true Exp(n)`` with sensor-frame noise ``n`` it is
+    ``n``, so the noise model is the IMU's orientation accuracy per axis.
+
+    Parameters
+    ----------
+    R_measured : ndarray, shape (3, 3)
+        Calibrated drifting reading ``R~_W_imu_i = A_i R~_i`` (bound with partial).
+    R_W_0 : ndarray, shape (3, 3)
+        Base orientation.
+    imu_s : float
+        Arc fraction of IMU i on segment i.
+    R_mount : ndarray, shape (3, 3)
+        Board mounting ``R_Si_imu``.
+    this, values, H
+        gtsam's CustomFactor callback arguments; ``H`` (when not None) receives one Jacobian per
+        key: (3, 2) for each ``q_j``, (3, 1) for ``theta_i``.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        rad.
+    """
+    keys = this.keys()
+    nq = len(keys) - 1
+    theta = values.atDouble(keys[nq])
+    c, s = math.cos(theta), math.sin(theta)
+    D = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    ws = []
+    rots = []
+    R_hat = D @ R_W_0
+    for j in range(nq):
+        q = values.atVector(keys[j])
+        scale = imu_s if j == nq - 1 else 1.0
+        w = np.array([-q[1] * scale, q[0] * scale, 0.0])
+        Rj = rodrigues(w)
+        ws.append(w)
+        rots.append(Rj)
+        R_hat = R_hat @ Rj
+    R_hat = R_hat @ R_mount
+    e = so3_log(R_hat.T @ R_measured)
+    if H is not None:
+        # R_hat(x + d) = R_hat Exp(J_body d), so e(x + d) = e - J_l^{-1}(e) J_body d.
+        M = -left_jacobian_inverse(e)
+        post = R_mount  # R(q_{j+1}) ... R(s q_i) R_mount, built from the tip backwards
+        for j in range(nq - 1, -1, -1):
+            scale = imu_s if j == nq - 1 else 1.0
+            H[j] = M @ post.T @ right_jacobian(ws[j]) @ (B_BEND * scale)
+            post = rots[j] @ post
+        H[nq] = (M @ (R_hat.T @ _E_Z)).reshape(3, 1)
+    return e
+
+
+def imu_orientation_factor(
+    i: int,
+    k: int,
+    R_measured: Array,
+    R_W_0: Array,
+    imu_s: float,
+    R_mount: Array,
+    noise: gtsam.noiseModel.Base,
+) -> gtsam.CustomFactor:
+    """The :func:`imu_orientation_error` factor of IMU i (0-based) at frame k.
+
+    Keys ``q_0..q_i`` and ``theta_i`` of frame k; ``noise`` is 3-dimensional (IMU frame, rad).
+    """
+    keys = [q_key(j, k) for j in range(i + 1)] + [drift_key(i, k)]
+    fn = partial(
+        imu_orientation_error,
+        np.ascontiguousarray(R_measured, dtype=float),
+        np.ascontiguousarray(R_W_0, dtype=float),
+        float(imu_s),
+        np.ascontiguousarray(R_mount, dtype=float),
+    )
+    return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), fn)
+
+
+# --------------------------------------------------------------------------------------------
+# Motion and priors
+# --------------------------------------------------------------------------------------------
+def q_random_walk_factor(i: int, k: int, noise: gtsam.noiseModel.Base) -> gtsam.BetweenFactorVector:
+    """``q_i^k - q_i^{k-1} ~ N(0, noise)`` (gtsam's own factor: no Python callback)."""
+    return gtsam.BetweenFactorVector(q_key(i, k - 1), q_key(i, k), np.zeros(2), noise)
+
+
+def constant_velocity_error(
+    dt: float, this: gtsam.CustomFactor, values: gtsam.Values, H: list[Array] | None
+) -> Array:
+    """``q^k - q^{k-1} - dt v^{k-1}`` (keys ``q^{k-1}, v^{k-1}, q^k``), rad.
+
+    The velocity itself walks with ``BetweenFactorVector`` on ``v``.
+    """
+    keys = this.keys()
+    q0 = values.atVector(keys[0])
+    v0 = values.atVector(keys[1])
+    q1 = values.atVector(keys[2])
+    if H is not None:
+        H[0] = -np.eye(2)
+        H[1] = -dt * np.eye(2)
+        H[2] = np.eye(2)
+    return q1 - q0 - dt * v0
+
+
+def constant_velocity_factor(
+    i: int, k: int, dt: float, noise: gtsam.noiseModel.Base
+) -> gtsam.CustomFactor:
+    """:func:`constant_velocity_error` of segment i between frames k-1 and k, ``dt`` in s."""
+    keys = [q_key(i, k - 1), velocity_key(i, k - 1), q_key(i, k)]
+    return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), partial(constant_velocity_error, dt))
+
+
+def drift_random_walk_factor(
+    i: int, k: int, sigma: float, robust: str = "huber", robust_k: float = 1.345
+) -> gtsam.BetweenFactorDouble:
+    """``theta_i^k - theta_i^{k-1} ~ N(0, sigma^2)`` with a robust loss.
+
+    Parameters
+    ----------
+    i, k : int
+        IMU (0-based) and frame.
+    sigma : float
+        Standard deviation of one step, rad.
+    robust : {"huber", "cauchy", "none"}
+        M-estimator: a magnetometer-loss jump is far out in the tail of the random walk, and a
+        robust loss lets the IMU factors pull the estimate across it within a few frames instead
+        of smearing it over the window.
+    robust_k : float
+        The M-estimator's threshold, in units of sigma.
+    """
+    base = gtsam.noiseModel.Isotropic.Sigma(1, sigma)
+    if robust == "huber":
+        noise = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Huber.Create(robust_k), base
+        )
+    elif robust == "cauchy":
+        noise = gtsam.noiseModel.Robust.Create(
+            gtsam.noiseModel.mEstimator.Cauchy.Create(robust_k), base
+        )
+    elif robust == "none":
+        noise = base
+    else:
+        raise ValueError(f"robust must be 'huber', 'cauchy' or 'none', got {robust!r}")
+    return gtsam.BetweenFactorDouble(drift_key(i, k - 1), drift_key(i, k), 0.0, noise)
+
+
+def prior_factors(
+    n: int,
+    k: int,
+    q: Array,
+    drift: Array,
+    q_sigma: Array | float,
+    drift_sigma: Array | float,
+) -> list[gtsam.NonlinearFactor]:
+    """Priors on frame k's ``q_i`` and ``theta_i`` (e.g. ``q = 0``, drift 0 at calibration).
+
+    Parameters
+    ----------
+    n : int
+        Segments.
+    k : int
+        Frame.
+    q : ndarray, shape (n, 2)
+        Prior means, rad.
+    drift : ndarray, shape (n,)
+        Prior means, rad.
+    q_sigma, drift_sigma : float or ndarray of shape (n,) / (n, 2)
+        Standard deviations, rad.
+    """
+    q_sigma = np.broadcast_to(np.asarray(q_sigma, dtype=float), (n, 2))
+    drift_sigma = np.broadcast_to(np.asarray(drift_sigma, dtype=float), (n,))
+    out: list[gtsam.NonlinearFactor] = []
+    for i in range(n):
+        out.append(
+            gtsam.PriorFactorVector(
+                q_key(i, k),
+                np.asarray(q[i], dtype=float),
+                gtsam.noiseModel.Diagonal.Sigmas(q_sigma[i].copy()),
+            )
+        )
+        out.append(
+            gtsam.PriorFactorDouble(
+                drift_key(i, k),
+                float(drift[i]),
+                gtsam.noiseModel.Isotropic.Sigma(1, float(drift_sigma[i])),
+            )
+        )
+    return out

@@ -1,0 +1,472 @@
+"""Factor-graph estimators on GTSAM: ``graph`` (one small graph per frame) and ``smoother``.
+
+Both solve all segments jointly (unlike the seed's base-to-tip sequence) with the factors of
+``pcc_estimation.factors``: per frame one IMU orientation factor per IMU on ``q_1..q_i, theta_i``,
+and between frames a random walk (or constant velocity) for every ``q_i`` and a robust random walk
+for every drift ``theta_i``. Because the drift is carried from frame to frame, they keep working
+where one frame cannot tell drift from bending (a horizontal base near straight) and where the
+two closed-form roots meet.
+
+Noise defaults follow from the recording: the per-frame random-walk sigmas are densities times
+``sqrt(dt)`` with ``dt`` the actual frame interval, and the IMU orientation noise, unless given, is
+measured from the calibration window's scatter (RMS angle / sqrt(3) per axis).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import gtsam
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from .. import factors as F
+from ..calibration import Calibration, calibrate
+from ..recording import Recording
+from .base import Estimate, Estimator, frames_of
+
+__all__ = ["GraphParams", "GraphEstimator", "SmootherParams", "SmootherEstimator"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class GraphParams:
+    """Noise model shared by the factor-graph estimators (densities scale with the frame rate)."""
+
+    # IMU orientation noise per axis, deg; None: from the calibration window's scatter
+    # (RMS angle / sqrt(3)), floored at min_orientation_sigma_deg.
+    orientation_sigma_deg: float | None = None
+    min_orientation_sigma_deg: float = 0.1  # deg
+    # Random walk of q: per-frame sigma = q_walk * sqrt(dt), rad/sqrt(s).
+    q_walk: float = 0.5
+    # Random walk of each drift angle: per-frame sigma = drift_walk_deg * sqrt(dt), deg/sqrt(s).
+    drift_walk_deg: float = 0.1
+    # Loss of the drift walk: "cauchy" (redescending: a magnetometer-loss jump costs about the
+    # same whatever its size, so the IMU factors move the drift across it at once), "huber" or
+    # "none".
+    robust: str = "cauchy"
+    robust_k: float = 1.0  # M-estimator scale, in sigmas of the drift step
+    motion: str = "random-walk"  # model of q: "random-walk" or "constant-velocity"
+    # Constant velocity: random walk of dq/dt, rad/s/sqrt(s), and the small q noise left over.
+    velocity_walk: float = 2.0
+    # Priors at calibration (straight, drift zero), deg.
+    prior_q_sigma_deg: float = 0.5
+    prior_drift_sigma_deg: float = 0.2
+    prior_velocity_sigma: float = 0.05  # rad/s
+
+    def orientation_sigma(self, calibration: Calibration) -> Array:
+        """Per-IMU orientation noise, rad, shape (n,)."""
+        if self.orientation_sigma_deg is not None:
+            return np.full(calibration.n, math.radians(self.orientation_sigma_deg))
+        per_axis = calibration.spread_deg / math.sqrt(3.0)
+        return np.radians(np.maximum(per_axis, self.min_orientation_sigma_deg))
+
+
+@dataclass(frozen=True)
+class SmootherParams(GraphParams):
+    """:class:`GraphParams` plus the smoother's window."""
+
+    lag: float = 1.0  # fixed-lag window, s
+    batch: bool = False  # offline: one graph over the whole recording, smoothed (run() only)
+    relinearize_threshold: float = 0.01  # ISAM2 relinearisation threshold of q (and v), rad
+    drift_relinearize_threshold: float = 1e-4  # ... of the drift angles, rad
+    relinearize_skip: int = 1  # ISAM2 checks for relinearisation every this many updates
+    # Frames that share one smoother timestamp, so they leave the window together. With one
+    # frame per timestamp gtsam's IncrementalFixedLagSmoother relinearises every factor of the
+    # window at each update (measured: ~180 Python callbacks, 12 ms per update at 100 Hz, 1 s
+    # lag); with two or more, two callbacks and 0.3 ms. The window then spans lag to lag plus
+    # (marginalize_every - 1) frames.
+    marginalize_every: int = 2
+    # Further ISAM2 steps in a frame whose drift estimate moved by more than iterate_above_deg
+    # from the last frame (a jump), while the newest estimate still moves by over settle_tol.
+    extra_iterations: int = 5
+    iterate_above_deg: float = 0.5  # deg
+    settle_tol: float = 1e-5  # rad
+    std: bool = True  # compute marginal standard deviations (*_std columns)
+    batch_max_iterations: int = 20  # Gauss-Newton iterations of the batch mode
+
+
+@dataclass(frozen=True, eq=False)
+class GraphState:
+    """State of the factor-graph estimators between frames (gtsam objects are not mutated)."""
+
+    k: int  # index of the last frame in the graph (-1: nothing yet)
+    t: float  # its time, s
+    values: gtsam.Values  # estimate of the last frame's variables
+    prior: tuple[gtsam.NonlinearFactor, ...]  # marginal on them (graph only)
+    q: Array  # (n, 2), rad
+    drift: Array  # (n,), rad
+    smoother: Any = None  # the gtsam fixed-lag smoother (smoother only)
+    block_t: float = math.nan  # smoother timestamp of the current block of frames, s
+
+
+class _FactorGraphBase(Estimator):
+    """Frame factors shared by ``graph`` and ``smoother``."""
+
+    has_std = True
+    Params: ClassVar[type] = GraphParams
+
+    def _initial_state(self, calibration: Calibration) -> GraphState:
+        self._sigma = self.params.orientation_sigma(calibration)
+        self._imu_noise = [gtsam.noiseModel.Isotropic.Sigma(3, float(s)) for s in self._sigma]
+        n = calibration.n
+        return GraphState(-1, math.nan, gtsam.Values(), (), np.zeros((n, 2)), np.zeros(n))
+
+    def _const_velocity(self) -> bool:
+        if self.params.motion not in ("random-walk", "constant-velocity"):
+            raise ValueError(
+                f"{self.name}: motion must be 'random-walk' or 'constant-velocity', "
+                f"got {self.params.motion!r}"
+            )
+        return self.params.motion == "constant-velocity"
+
+    def _frame_factors(
+        self, k: int, dt: float | None, R_W_imu: Array, robust: str | None = None
+    ) -> gtsam.NonlinearFactorGraph:
+        """IMU factors of frame k, and motion factors from k-1 (or priors when ``dt`` is None).
+
+        ``robust`` overrides the drift walk's loss (the batch mode starts convex)."""
+        cal = self.calibration
+        p = self.params
+        n = cal.n
+        g = gtsam.NonlinearFactorGraph()
+        for i in range(n):
+            g.add(
+                F.imu_orientation_factor(
+                    i,
+                    k,
+                    R_W_imu[i],
+                    cal.R_W_0,
+                    float(cal.imu_s[i]),
+                    cal.R_mount[i],
+                    self._imu_noise[i],
+                )
+            )
+        cv = self._const_velocity()
+        if dt is None:
+            for f in F.prior_factors(
+                n,
+                k,
+                np.zeros((n, 2)),
+                np.zeros(n),
+                math.radians(p.prior_q_sigma_deg),
+                math.radians(p.prior_drift_sigma_deg),
+            ):
+                g.add(f)
+            if cv:
+                for i in range(n):
+                    g.add(
+                        gtsam.PriorFactorVector(
+                            F.velocity_key(i, k),
+                            np.zeros(2),
+                            gtsam.noiseModel.Isotropic.Sigma(2, p.prior_velocity_sigma),
+                        )
+                    )
+            return g
+        sq = math.sqrt(max(dt, 1e-9))
+        q_noise = gtsam.noiseModel.Isotropic.Sigma(2, p.q_walk * sq)
+        for i in range(n):
+            if cv:
+                # q follows the velocity; what is left of q_walk covers unmodelled jerks.
+                g.add(F.constant_velocity_factor(i, k, dt, q_noise))
+                g.add(
+                    gtsam.BetweenFactorVector(
+                        F.velocity_key(i, k - 1),
+                        F.velocity_key(i, k),
+                        np.zeros(2),
+                        gtsam.noiseModel.Isotropic.Sigma(2, p.velocity_walk * sq),
+                    )
+                )
+            else:
+                g.add(F.q_random_walk_factor(i, k, q_noise))
+            g.add(
+                F.drift_random_walk_factor(
+                    i, k, math.radians(p.drift_walk_deg) * sq, robust or p.robust, p.robust_k
+                )
+            )
+        return g
+
+    def _initial_values(self, state: GraphState, k: int) -> gtsam.Values:
+        """Frame k's variables, warm-started from the last estimate."""
+        v = gtsam.Values()
+        cv = self._const_velocity()
+        for i in range(self.calibration.n):
+            v.insert(F.q_key(i, k), state.q[i].copy())
+            v.insert(F.drift_key(i, k), float(state.drift[i]))
+            if cv:
+                vel = (
+                    state.values.atVector(F.velocity_key(i, state.k))
+                    if state.k >= 0 and state.values.exists(F.velocity_key(i, state.k))
+                    else np.zeros(2)
+                )
+                v.insert(F.velocity_key(i, k), vel)
+        return v
+
+    def _frame_keys(self, k: int) -> list[int]:
+        n = self.calibration.n
+        keys = [F.q_key(i, k) for i in range(n)] + [F.drift_key(i, k) for i in range(n)]
+        if self._const_velocity():
+            keys += [F.velocity_key(i, k) for i in range(n)]
+        return keys
+
+    def _read(self, values: gtsam.Values, k: int) -> tuple[Array, Array]:
+        n = self.calibration.n
+        q = np.array([values.atVector(F.q_key(i, k)) for i in range(n)])
+        drift = np.array([values.atDouble(F.drift_key(i, k)) for i in range(n)])
+        return q, drift
+
+    def _estimate(
+        self, t: float, q: Array, drift: Array, cov: dict[int, Array] | None, k: int
+    ) -> Estimate:
+        n = self.calibration.n
+        if cov is None:
+            q_std = np.full((n, 2), np.nan)
+            d_std = np.full(n, np.nan)
+        else:
+            q_std = np.array([np.sqrt(np.diag(cov[F.q_key(i, k)])) for i in range(n)])
+            d_std = np.array([math.sqrt(cov[F.drift_key(i, k)][0, 0]) for i in range(n)])
+        return Estimate(t, q, drift, self.tip(q), q_std=q_std, drift_std=d_std)
+
+
+# --------------------------------------------------------------------------------------------
+class GraphEstimator(_FactorGraphBase):
+    """One small factor graph per frame, solved with Levenberg-Marquardt.
+
+    Each frame's graph holds that frame's IMU factors, the motion factors from the previous
+    frame, and the previous frame's marginal (the linearised graph with the older variables
+    eliminated, as a ``LinearContainerFactor``): a recursive, relinearising filter. Warm-started
+    from the last estimate. Assumes PCC without torsion, drift about gravity, Gaussian IMU noise
+    (orientation_sigma_deg, from the calibration window by default) and the random-walk motion
+    and robust drift walk of :class:`GraphParams`.
+    """
+
+    name = "graph"
+    assumptions = (
+        "PCC without torsion; drift about gravity following a robust (Huber) random walk; q a "
+        "random walk; one graph per frame with the previous frame's marginal as prior (LM)."
+    )
+    Params = GraphParams
+
+    def _step(self, state: GraphState, t: float, R_W_imu: Array) -> tuple[GraphState, Estimate]:
+        k = state.k + 1
+        dt = None if state.k < 0 else max(t - state.t, 1e-6)
+        graph = self._frame_factors(k, dt, R_W_imu)
+        values = self._initial_values(state, k)
+        if state.k >= 0:
+            for f in state.prior:
+                graph.add(f)
+            values.insert(state.values)
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(20)
+        params.setRelativeErrorTol(1e-10)
+        params.setAbsoluteErrorTol(1e-12)
+        result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+        # Marginalise the previous frame: eliminate its variables from the linearised graph;
+        # what remains is a Gaussian on frame k, kept as the next frame's prior.
+        linear = graph.linearize(result)
+        new_keys = self._frame_keys(k)
+        if state.k >= 0:
+            old = gtsam.Ordering(self._frame_keys(state.k))
+            _, remaining = linear.eliminatePartialMultifrontal(old)
+        else:
+            remaining = linear
+        lin_point = _subset(result, new_keys)
+        prior = tuple(
+            gtsam.LinearContainerFactor(remaining.at(j), lin_point)
+            for j in range(remaining.size())
+            if remaining.at(j) is not None
+        )
+        marg = gtsam.Marginals(remaining, lin_point)
+        cov = {key: marg.marginalCovariance(key) for key in new_keys}
+        q, drift = self._read(result, k)
+        new = GraphState(k, t, lin_point, prior, q, drift)
+        return new, self._estimate(t, q, drift, cov, k)
+
+
+def _is_drift(key: int) -> bool:
+    return gtsam.Symbol(key).chr() == ord("d")
+
+
+# --------------------------------------------------------------------------------------------
+class SmootherEstimator(_FactorGraphBase):
+    """Fixed-lag smoother (gtsam ``IncrementalFixedLagSmoother``, lag 1 s by default).
+
+    Live: each frame adds its IMU and motion factors; the estimate of the newest frame is
+    reported with its marginal standard deviations (``*_std``). Offline with ``batch=True``
+    (``run`` only): one graph over the whole recording, solved with Levenberg-Marquardt, every
+    frame smoothed with the past and the future. Same model as :class:`GraphEstimator`.
+    """
+
+    name = "smoother"
+    assumptions = (
+        "PCC without torsion; drift about gravity following a robust (Huber) random walk; q a "
+        "random walk (or constant velocity); fixed-lag smoothing over `lag` s (ISAM2), or the "
+        "whole recording with batch=1."
+    )
+    Params = SmootherParams
+
+    def _initial_state(self, calibration: Calibration) -> GraphState:
+        base = super()._initial_state(calibration)
+        isam = gtsam.ISAM2Params()
+        # Per variable type: the drift's Cauchy weight depends on its linearisation point, so it
+        # is relinearised on small moves; q factors are close to linear over 0.01 rad.
+        thresholds = gtsam.ISAM2ThresholdMap()
+        thresholds.insert(("q", np.full(2, self.params.relinearize_threshold)))
+        thresholds.insert(("v", np.full(2, self.params.relinearize_threshold)))
+        thresholds.insert(("d", np.full(1, self.params.drift_relinearize_threshold)))
+        isam.setRelinearizeThreshold(thresholds)
+        isam.relinearizeSkip = self.params.relinearize_skip
+        smoother = gtsam.IncrementalFixedLagSmoother(self.params.lag, isam)
+        return GraphState(base.k, base.t, base.values, (), base.q, base.drift, smoother)
+
+    def _step(self, state: GraphState, t: float, R_W_imu: Array) -> tuple[GraphState, Estimate]:
+        if self.params.batch:
+            raise RuntimeError("smoother with batch=1 works offline only: use run()")
+        k = state.k + 1
+        dt = None if state.k < 0 else max(t - state.t, 1e-6)
+        graph = self._frame_factors(k, dt, R_W_imu)
+        values = self._initial_values(state, k)
+        block_t = t if k % max(self.params.marginalize_every, 1) == 0 else state.block_t
+        stamps = {key: block_t for key in self._frame_keys(k)}
+        smoother = state.smoother
+        smoother.update(graph, values, stamps)
+        est = smoother.calculateEstimate()
+        q, drift = self._read(est, k)
+        # ISAM2 takes one Gauss-Newton step per update: after a drift jump, where the robust
+        # walk makes the problem strongly non-linear, iterate until the newest frame settles.
+        jumped = np.abs(drift - state.drift).max() > math.radians(self.params.iterate_above_deg)
+        for _ in range(self.params.extra_iterations if jumped else 0):
+            q_prev, d_prev = q, drift
+            smoother.update()
+            est = smoother.calculateEstimate()
+            q, drift = self._read(est, k)
+            if max(np.abs(q - q_prev).max(), np.abs(drift - d_prev).max()) < self.params.settle_tol:
+                break
+        cov = None
+        if self.params.std:
+            cov = {key: smoother.marginalCovariance(key) for key in self._frame_keys(k)}
+        new = GraphState(k, t, _subset(est, self._frame_keys(k)), (), q, drift, smoother, block_t)
+        return new, self._estimate(t, q, drift, cov, k)
+
+    def run(
+        self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
+    ) -> pd.DataFrame:
+        """Fixed-lag: frame by frame as live. ``batch=True``: one smoothed solve."""
+        if not self.params.batch:
+            return super().run(recording, calibration, progress)
+        cal = calibrate(recording) if calibration is None else calibration
+        self.reset(cal)
+        state = self._state
+        R_all = recording.R_imu()
+        # Warm start: the closed form gives every frame's q and drift in one vectorised pass.
+        from .static import ClosedFormEstimator
+
+        n = cal.n
+        cf = ClosedFormEstimator().run(recording, cal)
+        q0 = cf[[f"seg{i}_d{a}" for i in range(1, n + 1) for a in "xy"]].to_numpy(float)
+        d0 = cf[[f"imu{i}_drift" for i in range(1, n + 1)]].to_numpy(float)
+        # The same graph twice but for the drift walk's loss: a convex (Huber) pass from the
+        # noisy closed-form start converges in a few steps; the configured loss then refines it
+        # (a redescending loss from a noisy start converges slowly, to a worse optimum).
+        graph = gtsam.NonlinearFactorGraph()
+        convex = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        frame_of_row: dict[int, int] = {}
+        k = -1
+        t_prev = math.nan
+        for row, f in enumerate(frames_of(recording)):
+            if not f.valid:
+                continue
+            k += 1
+            frame_of_row[row] = k
+            dt = None if k == 0 else max(f.t - t_prev, 1e-6)
+            R_W_imu = cal.world_orientations(R_all[row])
+            graph.push_back(self._frame_factors(k, dt, R_W_imu))
+            if self.params.robust != "huber":
+                convex.push_back(self._frame_factors(k, dt, R_W_imu, robust="huber"))
+            v = self._initial_values(state, k)
+            if np.all(np.isfinite(q0[row])) and np.all(np.isfinite(d0[row])):
+                for i in range(n):
+                    v.update(F.q_key(i, k), q0[row, 2 * i : 2 * i + 2].copy())
+                    v.update(F.drift_key(i, k), float(d0[row, i]))
+            values.insert(v)
+            t_prev = f.t
+        if self.params.robust != "huber":
+            values = gauss_newton(convex, values, self.params.batch_max_iterations)
+        result = gauss_newton(graph, values, self.params.batch_max_iterations)
+        marg = gtsam.Marginals(graph, result) if self.params.std else None
+        rows = []
+        for row, f in enumerate(frames_of(recording)):
+            if row not in frame_of_row:
+                rows.append(self._invalid(f.t).row())
+                continue
+            kk = frame_of_row[row]
+            q, drift = self._read(result, kk)
+            cov = None
+            if marg is not None:
+                cov = {key: marg.marginalCovariance(key) for key in self._frame_keys(kk)}
+            rows.append(self._estimate(f.t, q, drift, cov, kk).row())
+        if frame_of_row:
+            kk = max(frame_of_row.values())
+            q, drift = self._read(result, kk)
+            self._state = GraphState(
+                kk,
+                t_prev,
+                _subset(result, self._frame_keys(kk)),
+                (),
+                q,
+                drift,
+                self._state.smoother,
+            )
+        return pd.DataFrame(rows)
+
+
+def gauss_newton(
+    graph: gtsam.NonlinearFactorGraph,
+    values: gtsam.Values,
+    max_iterations: int = 20,
+    rel_tol: float = 1e-4,
+) -> gtsam.Values:
+    """Gauss-Newton with step halving, driven from Python.
+
+    gtsam's own optimizers hand their internal ``Values`` to every Python ``CustomFactor``
+    callback, and the binding copies it each time (measured: ~0.1 us per variable per callback,
+    so a whole-recording graph spends minutes copying). Linearising from Python passes our own
+    ``Values`` by reference instead; the linear solves stay in gtsam.
+    """
+    error = graph.error(values)
+    for _ in range(max_iterations):
+        delta = graph.linearize(values).optimize()
+        step = 1.0
+        while True:
+            trial = values.retract(delta if step == 1.0 else _scaled(delta, step))
+            trial_error = graph.error(trial)
+            if trial_error <= error or step < 1e-3:
+                break
+            step *= 0.5
+        converged = error - trial_error <= rel_tol * max(error, 1e-300)
+        values, error = trial, trial_error
+        if converged:
+            break
+    return values
+
+
+def _scaled(delta: gtsam.VectorValues, factor: float) -> gtsam.VectorValues:
+    out = gtsam.VectorValues()
+    for key in delta.keys():
+        out.insert(key, factor * delta.at(key))
+    return out
+
+
+def _subset(values: gtsam.Values, keys: list[int]) -> gtsam.Values:
+    out = gtsam.Values()
+    for key in keys:
+        if _is_drift(key):
+            out.insert(key, values.atDouble(key))
+        else:
+            out.insert(key, values.atVector(key))
+    return out

@@ -1,0 +1,178 @@
+"""GTSAM factors: error functions against the kinematics, Jacobians against gtsam's numerical
+derivatives at seeded random points and at exactly q = 0."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.utils.numerical_derivative import numericalDerivative11
+from scipy.spatial.transform import Rotation
+
+from pcc_estimation import factors as F
+from pcc_estimation import kinematics as k
+
+from .conftest import TOL_JACOBIAN
+
+SIGMA = gtsam.noiseModel.Isotropic.Sigma(3, 0.01)
+
+
+def _values(q: np.ndarray, theta: float, i: int, frame: int = 0) -> gtsam.Values:
+    v = gtsam.Values()
+    for j in range(i + 1):
+        v.insert(F.q_key(j, frame), np.asarray(q[j], dtype=float))
+    v.insert(F.drift_key(i, frame), float(theta))
+    return v
+
+
+def _case(rng, n, zero=False):
+    q = np.zeros((n, 2)) if zero else rng.normal(scale=0.7, size=(n, 2))
+    R0 = Rotation.from_rotvec(rng.normal(scale=0.5, size=3)).as_matrix()
+    s = rng.uniform(0.3, 1.0, n)
+    mount = Rotation.from_rotvec(rng.normal(scale=0.4, size=(n, 3))).as_matrix()
+    return q, R0, s, mount
+
+
+def test_so3_helpers_match_kinematics(rng):
+    for _ in range(50):
+        w = rng.normal(size=3) * rng.uniform(0, 3.0)
+        np.testing.assert_allclose(F.rodrigues(w), k.exp_so3(w), atol=1e-14)
+        np.testing.assert_allclose(F.so3_log(k.exp_so3(w)), k.log_so3(k.exp_so3(w)), atol=1e-10)
+    for angle in (np.pi - 1e-7, np.pi - 3e-3):
+        w = angle * np.array([0.6, -0.64, 0.48])
+        np.testing.assert_allclose(F.so3_log(k.exp_so3(w)), w, atol=1e-7)
+    np.testing.assert_array_equal(F.so3_log(np.eye(3)), np.zeros(3))
+
+
+def test_right_jacobian_and_left_inverse_numerically(rng):
+    for w in [np.zeros(3), np.array([1e-6, 0, 2e-6]), *rng.normal(size=(5, 3))]:
+        J = F.right_jacobian(w)
+        h = 1e-6
+        for a in range(3):
+            d = np.zeros(3)
+            d[a] = h
+            num = F.so3_log(F.rodrigues(w).T @ F.rodrigues(w + d)) / h
+            np.testing.assert_allclose(num, J[:, a], atol=1e-5)
+        e = w
+        Jl_inv = F.left_jacobian_inverse(e)
+        for a in range(3):
+            d = np.zeros(3)
+            d[a] = h
+            num = (F.so3_log(F.rodrigues(d) @ F.rodrigues(e)) - e) / h
+            np.testing.assert_allclose(num, Jl_inv[:, a], atol=1e-5)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_imu_error_is_zero_on_the_model(rng, n):
+    q, R0, s, mount = _case(rng, n)
+    theta = rng.uniform(-1, 1, n)
+    R_imu = k.imu_orientations(q, R0, s, mount)
+    for i in range(n):
+        R_meas = k.drift_rotation(theta[i]) @ R_imu[i]
+        f = F.imu_orientation_factor(i, 0, R_meas, R0, s[i], mount[i], SIGMA)
+        np.testing.assert_allclose(f.unwhitenedError(_values(q, theta[i], i)), 0, atol=1e-12)
+        # and a known sensor-frame perturbation comes back as the residual
+        n_true = np.array([0.01, -0.02, 0.015])
+        f = F.imu_orientation_factor(i, 0, R_meas @ k.exp_so3(n_true), R0, s[i], mount[i], SIGMA)
+        np.testing.assert_allclose(f.unwhitenedError(_values(q, theta[i], i)), n_true, atol=1e-12)
+
+
+def _check_jacobians(q, theta, R_meas, R0, s, mount, i):
+    f = F.imu_orientation_factor(i, 0, R_meas, R0, s, mount, SIGMA)
+    values = _values(q, theta, i)
+    H = [None] * (i + 2)
+    # analytic: the error function fills H
+    err = F.imu_orientation_error(R_meas, R0, s, mount, f, values, H)
+    assert err.shape == (3,)
+    for j in range(i + 1):
+
+        def h(x, j=j):
+            qq = q.copy()
+            qq[j] = x
+            return F.imu_orientation_error(R_meas, R0, s, mount, f, _values(qq, theta, i), None)
+
+        num = numericalDerivative11(h, np.asarray(q[j], dtype=float), delta=1e-6)
+        np.testing.assert_allclose(H[j], num, atol=TOL_JACOBIAN, err_msg=f"q_{j}")
+
+    def ht(x):
+        return F.imu_orientation_error(R_meas, R0, s, mount, f, _values(q, float(x[0]), i), None)
+
+    num = numericalDerivative11(ht, np.array([theta], dtype=float), delta=1e-6)
+    np.testing.assert_allclose(H[i + 1], num, atol=TOL_JACOBIAN)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_imu_jacobians_random_points(rng, n):
+    for _ in range(5):
+        q, R0, s, mount = _case(rng, n)
+        theta = rng.uniform(-2, 2)
+        # a reading off the model, so the residual (and J_l^-1) is not trivial
+        R_meas = k.exp_so3(rng.normal(scale=0.3, size=3)) @ k.imu_orientations(q, R0, s, mount)[-1]
+        _check_jacobians(q, theta, R_meas, R0, s[-1], mount[-1], n - 1)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_imu_jacobians_at_exactly_zero(rng, n):
+    q, R0, s, mount = _case(rng, n, zero=True)
+    R_meas = k.imu_orientations(q, R0, s, mount)[-1]
+    _check_jacobians(q, 0.0, R_meas, R0, s[-1], mount[-1], n - 1)
+    _check_jacobians(q, 0.3, k.exp_so3([0.1, 0.2, -0.1]) @ R_meas, R0, s[-1], mount[-1], n - 1)
+
+
+def test_gtsam_linearize_uses_the_jacobians(rng):
+    """The factor linearises through gtsam: whitened Jacobian blocks equal ours / sigma."""
+    q, R0, s, mount = _case(rng, 2)
+    R_meas = k.exp_so3([0.05, 0.0, 0.1]) @ k.imu_orientations(q, R0, s, mount)[1]
+    f = F.imu_orientation_factor(1, 0, R_meas, R0, s[1], mount[1], SIGMA)
+    values = _values(q, 0.2, 1)
+    A, b = f.linearize(values).jacobian()
+    H = [None] * 3
+    e = F.imu_orientation_error(R_meas, R0, s[1], mount[1], f, values, H)
+    np.testing.assert_allclose(A, np.hstack(H) / 0.01, atol=1e-9)
+    np.testing.assert_allclose(b, -e / 0.01, atol=1e-9)
+
+
+def test_constant_velocity_jacobians(rng):
+    noise = gtsam.noiseModel.Isotropic.Sigma(2, 0.1)
+    f = F.constant_velocity_factor(0, 1, 0.05, noise)
+    q0, v0, q1 = rng.normal(size=(3, 2))
+    v = gtsam.Values()
+    v.insert(F.q_key(0, 0), q0)
+    v.insert(F.velocity_key(0, 0), v0)
+    v.insert(F.q_key(0, 1), q1)
+    np.testing.assert_allclose(f.unwhitenedError(v), q1 - q0 - 0.05 * v0)
+    H = [None] * 3
+    F.constant_velocity_error(0.05, f, v, H)
+    args = [q0, v0, q1]
+    for j in range(3):
+
+        def h(x, j=j):
+            vals = gtsam.Values()
+            a = list(args)
+            a[j] = x
+            vals.insert(F.q_key(0, 0), a[0])
+            vals.insert(F.velocity_key(0, 0), a[1])
+            vals.insert(F.q_key(0, 1), a[2])
+            return F.constant_velocity_error(0.05, f, vals, None)
+
+        np.testing.assert_allclose(H[j], numericalDerivative11(h, args[j]), atol=TOL_JACOBIAN)
+
+
+def test_drift_walk_is_robust():
+    f = F.drift_random_walk_factor(0, 1, sigma=0.01, robust="huber")
+    v = gtsam.Values()
+    v.insert(F.drift_key(0, 0), 0.0)
+    v.insert(F.drift_key(0, 1), 0.5)  # a 50-sigma jump
+    gauss = F.drift_random_walk_factor(0, 1, sigma=0.01, robust="none")
+    assert f.error(v) < 0.1 * gauss.error(v)  # linear, not quadratic, in the tail
+    with pytest.raises(ValueError, match="robust must be"):
+        F.drift_random_walk_factor(0, 1, 0.01, robust="tukey")
+
+
+def test_priors_and_keys_are_distinct():
+    keys = {F.q_key(i, kk) for i in range(4) for kk in range(50)}
+    keys |= {F.drift_key(i, kk) for i in range(4) for kk in range(50)}
+    keys |= {F.velocity_key(i, kk) for i in range(4) for kk in range(50)}
+    assert len(keys) == 600
+    pri = F.prior_factors(2, 0, np.zeros((2, 2)), np.zeros(2), 1e-3, 1e-3)
+    assert len(pri) == 4
