@@ -11,6 +11,8 @@ Factors, each one error function with the measurement bound by :func:`functools.
 - :func:`imu_orientation_factor`: IMU i's calibrated reading against
   ``Exp(theta_i e_z) R_W_0 R(q_1)...R(q_{i-1}) R(s_i q_i) R_mount_i`` (conventions.md), residual
   ``Log(R_hat^T R_measured)`` in the IMU frame, analytic Jacobians;
+- :func:`frame_orientation_factor`: the same residuals for all IMUs of a frame in one callback
+  (what the estimators use: fewer Python callbacks);
 - :func:`constant_velocity_factor`: ``q^k - q^{k-1} - dt v^{k-1}``;
 - random walks and priors are gtsam's own ``BetweenFactorVector``/``BetweenFactorDouble`` and
   ``PriorFactor*`` (no Python callback), built by :func:`q_random_walk_factor`,
@@ -23,6 +25,8 @@ from .pcc_factors import (
     constant_velocity_factor,
     drift_key,
     drift_random_walk_factor,
+    frame_orientation_error,
+    frame_orientation_factor,
     imu_orientation_error,
     imu_orientation_factor,
     left_jacobian_inverse,
@@ -41,6 +45,8 @@ __all__ = [
     "constant_velocity_factor",
     "drift_key",
     "drift_random_walk_factor",
+    "frame_orientation_error",
+    "frame_orientation_factor",
     "imu_orientation_error",
     "imu_orientation_factor",
     "left_jacobian_inverse",

@@ -154,14 +154,37 @@ def imu_orientation_error(
     """
     keys = this.keys()
     nq = len(keys) - 1
+    qs = [values.atVector(keys[j]) for j in range(nq)]
     theta = values.atDouble(keys[nq])
+    e, blocks = _imu_residual(R_measured, R_W_0, imu_s, R_mount, qs, theta, H is not None)
+    if H is not None:
+        for j, b in enumerate(blocks):
+            H[j] = b
+    return e
+
+
+def _imu_residual(
+    R_measured: Array,
+    R_W_0: Array,
+    imu_s: float,
+    R_mount: Array,
+    qs: list[Array],
+    theta: float,
+    jacobians: bool,
+) -> tuple[Array, list[Array]]:
+    """:func:`imu_orientation_error` on plain arrays: ``qs`` are ``q_1..q_i``.
+
+    Returns the residual (3,) and, if ``jacobians``, ``[d e/d q_1, ..., d e/d q_i, d e/d theta]``
+    ((3, 2) each, then (3, 1)); otherwise an empty list.
+    """
+    nq = len(qs)
     c, s = math.cos(theta), math.sin(theta)
     D = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     ws = []
     rots = []
     R_hat = D @ R_W_0
     for j in range(nq):
-        q = values.atVector(keys[j])
+        q = qs[j]
         scale = imu_s if j == nq - 1 else 1.0
         w = np.array([-q[1] * scale, q[0] * scale, 0.0])
         Rj = rodrigues(w)
@@ -170,16 +193,18 @@ def imu_orientation_error(
         R_hat = R_hat @ Rj
     R_hat = R_hat @ R_mount
     e = so3_log(R_hat.T @ R_measured)
-    if H is not None:
+    blocks: list[Array] = []
+    if jacobians:
         # R_hat(x + d) = R_hat Exp(J_body d), so e(x + d) = e - J_l^{-1}(e) J_body d.
         M = -left_jacobian_inverse(e)
         post = R_mount  # R(q_{j+1}) ... R(s q_i) R_mount, built from the tip backwards
+        blocks = [np.empty(0)] * (nq + 1)
         for j in range(nq - 1, -1, -1):
             scale = imu_s if j == nq - 1 else 1.0
-            H[j] = M @ post.T @ right_jacobian(ws[j]) @ (B_BEND * scale)
+            blocks[j] = M @ post.T @ right_jacobian(ws[j]) @ (B_BEND * scale)
             post = rots[j] @ post
-        H[nq] = (M @ (R_hat.T @ _E_Z)).reshape(3, 1)
-    return e
+        blocks[nq] = (M @ (R_hat.T @ _E_Z)).reshape(3, 1)
+    return e, blocks
 
 
 def imu_orientation_factor(
@@ -203,6 +228,83 @@ def imu_orientation_factor(
         float(imu_s),
         np.ascontiguousarray(R_mount, dtype=float),
     )
+    return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), fn)
+
+
+def frame_orientation_error(
+    R_measured: tuple[Array, ...],
+    R_W_0: Array,
+    imu_s: tuple[float, ...],
+    R_mount: tuple[Array, ...],
+    this: gtsam.CustomFactor,
+    values: gtsam.Values,
+    H: list[Array] | None,
+) -> Array:
+    """All n IMU residuals of one frame, stacked (keys ``q_1..q_n, theta_1..theta_n``).
+
+    The same model and residuals as :func:`imu_orientation_error` for IMU 1..n, in one
+    callback: every Python callback a smoother makes copies its window (see the module
+    docstring), so one per frame instead of one per IMU halves (for 2 segments) that cost.
+
+    Returns
+    -------
+    ndarray, shape (3 n,)
+        rad; rows ``3 i : 3 i + 3`` belong to IMU i+1.
+    """
+    keys = this.keys()
+    n = len(keys) // 2
+    qs = [values.atVector(keys[j]) for j in range(n)]
+    want = H is not None
+    J = [np.zeros((3 * n, 2)) for _ in range(n)] + [np.zeros((3 * n, 1)) for _ in range(n)]
+    out = np.empty(3 * n)
+    for i in range(n):
+        theta = values.atDouble(keys[n + i])
+        e, blocks = _imu_residual(
+            R_measured[i], R_W_0, imu_s[i], R_mount[i], qs[: i + 1], theta, want
+        )
+        out[3 * i : 3 * i + 3] = e
+        if want:
+            for j in range(i + 1):
+                J[j][3 * i : 3 * i + 3] = blocks[j]
+            J[n + i][3 * i : 3 * i + 3] = blocks[i + 1]
+    if want:
+        for j, b in enumerate(J):
+            H[j] = b
+    return out
+
+
+def frame_orientation_factor(
+    k: int,
+    R_measured: Array,
+    R_W_0: Array,
+    imu_s: Array,
+    R_mount: Array,
+    sigmas: Array,
+) -> gtsam.CustomFactor:
+    """:func:`frame_orientation_error` of frame k.
+
+    Parameters
+    ----------
+    k : int
+        Frame.
+    R_measured : ndarray, shape (n, 3, 3)
+        Calibrated drifting readings of all IMUs.
+    R_W_0 : ndarray, shape (3, 3)
+    imu_s : ndarray, shape (n,)
+    R_mount : ndarray, shape (n, 3, 3)
+    sigmas : ndarray, shape (n,)
+        Orientation noise per IMU (per axis), rad.
+    """
+    n = len(imu_s)
+    keys = [q_key(i, k) for i in range(n)] + [drift_key(i, k) for i in range(n)]
+    fn = partial(
+        frame_orientation_error,
+        tuple(np.ascontiguousarray(R, dtype=float) for R in R_measured),
+        np.ascontiguousarray(R_W_0, dtype=float),
+        tuple(float(x) for x in imu_s),
+        tuple(np.ascontiguousarray(R, dtype=float) for R in R_mount),
+    )
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(np.asarray(sigmas, dtype=float), 3))
     return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), fn)
 
 

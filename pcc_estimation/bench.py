@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from .calibration import calibrate
-from .estimators import ESTIMATORS, frames_of, make_estimator
+from .estimators import frames_of, make_estimator
 from .recording import Recording, read_recording, write_recording
 from .simulate import SCENARIOS, Scenario, simulate_recording
 
@@ -87,7 +87,7 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
         )
     # Streaming estimators are timed on a slice and extrapolated to the long recording.
     n_stream = 1000 if quick else 10000
-    for name in ESTIMATORS:
+    for name in ("baseline", "reference", "closed-form"):
         lat = _latency(name, rec, n_stream)
         rows.append(
             {
@@ -114,6 +114,7 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
                     "note": f"extrapolated from {len(lat)} frames",
                 }
             )
+    rows += _graph_rows(quick)
     with tempfile.TemporaryDirectory() as tmp:
         path = write_recording(os.path.join(tmp, "rec"), rec.meta, rec.frames)
         t0 = time.perf_counter()
@@ -127,6 +128,64 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+def _graph_rows(quick: bool) -> list[dict[str, object]]:
+    """Per-update latency of ``graph`` and ``smoother`` (2 segments, lag 1 s) at 20 and 100 Hz,
+    and the smoother's offline batch time for a 10 min recording at 20 Hz."""
+    rows: list[dict[str, object]] = []
+    seconds = 8.0 if quick else 60.0
+    for rate in (20.0, 100.0):
+        sc = replace(
+            SCENARIOS["seed-dynamic"],
+            duration=seconds,
+            rate_hz=rate,
+            raw=False,
+            mocap=False,
+            name="bench",
+        )
+        rec = simulate_recording(sc)
+        for name in ("graph", "smoother"):
+            lat = _latency(name, rec, len(rec))[len(rec) // 4 :]  # after the window fills
+            note = f"{rate:g} Hz, lag 1 s" if name == "smoother" else f"{rate:g} Hz"
+            rows.append(
+                {
+                    "measurement": f"{name} update latency, median",
+                    "value": float(np.median(lat)),
+                    "unit": "us",
+                    "note": note,
+                }
+            )
+            rows.append(
+                {
+                    "measurement": f"{name} update latency, mean",
+                    "value": float(np.mean(lat)),
+                    "unit": "us",
+                    "note": note,
+                }
+            )
+            rows.append(
+                {
+                    "measurement": f"{name} update latency, p99",
+                    "value": float(np.percentile(lat, 99)),
+                    "unit": "us",
+                    "note": note,
+                }
+            )
+    minutes = 0.5 if quick else 10.0
+    rec = simulate_recording(_scenario(60.0 * minutes))
+    est = make_estimator("smoother", batch=True)
+    t0 = time.perf_counter()
+    est.run(rec)
+    rows.append(
+        {
+            "measurement": f"smoother batch, {minutes:g} min at 20 Hz",
+            "value": time.perf_counter() - t0,
+            "unit": "s",
+            "note": "whole-recording smoothing with std",
+        }
+    )
+    return rows
 
 
 def run_bench(quick: bool = False) -> str:

@@ -42,7 +42,13 @@ def test_compare_on_recordings(rec_dir, tmp_path, capsys):
     for name in ("baseline", "reference", "closed-form"):
         assert name in text
     summary = pd.read_csv(out / "summary.csv")
-    assert set(summary["estimator"]) == {"baseline", "reference", "closed-form"}
+    assert set(summary["estimator"]) == {
+        "baseline",
+        "reference",
+        "closed-form",
+        "graph",
+        "smoother",
+    }
     assert (out / "rec.shapes.png").exists()
 
 

@@ -100,10 +100,11 @@ def _nees(rec, df) -> tuple[float, tuple[float, float]]:
 
 @pytest.mark.parametrize("name", GRAPH)
 def test_std_is_consistent(name):
-    """NEES within the chi-square band, the IMU noise model matched to the simulation."""
+    """NEES within the chi-square band, the noise model matched to the simulation: its IMU noise,
+    and a drift walk that covers its 0.2 deg/sqrt(min) walk plus 1 deg/min ramp."""
     sc = replace(SCENARIOS["seed-static"], duration=150.0, hold=15.0, random_jumps=1, seed=21)
     rec = simulate_recording(sc)
-    df = make_estimator(name, orientation_sigma_deg=sc.noise_deg).run(rec)
+    df = make_estimator(name, orientation_sigma_deg=sc.noise_deg, drift_walk_deg=0.05).run(rec)
     nees, (lo, hi) = _nees(rec, df)
     assert lo < nees < hi, (nees, lo, hi)
 

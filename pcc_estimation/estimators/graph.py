@@ -73,7 +73,7 @@ class SmootherParams(GraphParams):
     lag: float = 1.0  # fixed-lag window, s
     batch: bool = False  # offline: one graph over the whole recording, smoothed (run() only)
     relinearize_threshold: float = 0.01  # ISAM2 relinearisation threshold of q (and v), rad
-    drift_relinearize_threshold: float = 1e-4  # ... of the drift angles, rad
+    drift_relinearize_threshold: float = 3e-4  # ... of the drift angles, rad
     relinearize_skip: int = 1  # ISAM2 checks for relinearisation every this many updates
     # Frames that share one smoother timestamp, so they leave the window together. With one
     # frame per timestamp gtsam's IncrementalFixedLagSmoother relinearises every factor of the
@@ -112,7 +112,6 @@ class _FactorGraphBase(Estimator):
 
     def _initial_state(self, calibration: Calibration) -> GraphState:
         self._sigma = self.params.orientation_sigma(calibration)
-        self._imu_noise = [gtsam.noiseModel.Isotropic.Sigma(3, float(s)) for s in self._sigma]
         n = calibration.n
         return GraphState(-1, math.nan, gtsam.Values(), (), np.zeros((n, 2)), np.zeros(n))
 
@@ -134,18 +133,9 @@ class _FactorGraphBase(Estimator):
         p = self.params
         n = cal.n
         g = gtsam.NonlinearFactorGraph()
-        for i in range(n):
-            g.add(
-                F.imu_orientation_factor(
-                    i,
-                    k,
-                    R_W_imu[i],
-                    cal.R_W_0,
-                    float(cal.imu_s[i]),
-                    cal.R_mount[i],
-                    self._imu_noise[i],
-                )
-            )
+        g.add(
+            F.frame_orientation_factor(k, R_W_imu, cal.R_W_0, cal.imu_s, cal.R_mount, self._sigma)
+        )
         cv = self._const_velocity()
         if dt is None:
             for f in F.prior_factors(
