@@ -176,3 +176,46 @@ def test_priors_and_keys_are_distinct():
     assert len(keys) == 600
     pri = F.prior_factors(2, 0, np.zeros((2, 2)), np.zeros(2), 1e-3, 1e-3)
     assert len(pri) == 4
+
+
+@pytest.mark.parametrize("zero", [False, True])
+def test_frame_factor_stacks_the_imu_factors(rng, zero):
+    n = 3
+    q, R0, s, mount = _case(rng, n, zero=zero)
+    theta = np.zeros(n) if zero else rng.uniform(-1, 1, n)
+    R_imu = k.imu_orientations(q, R0, s, mount)
+    R_meas = np.array([k.exp_so3(rng.normal(scale=0.1, size=3)) @ R for R in R_imu])
+    f = F.frame_orientation_factor(0, R_meas, R0, s, mount, np.full(n, 0.01))
+    v = gtsam.Values()
+    for i in range(n):
+        v.insert(F.q_key(i, 0), q[i].copy())
+        v.insert(F.drift_key(i, 0), float(theta[i]))
+    H = [None] * (2 * n)
+    e = F.frame_orientation_error(tuple(R_meas), R0, tuple(s), tuple(mount), f, v, H)
+    for i in range(n):
+        fi = F.imu_orientation_factor(i, 0, R_meas[i], R0, s[i], mount[i], SIGMA)
+        Hi = [None] * (i + 2)
+        ei = F.imu_orientation_error(R_meas[i], R0, s[i], mount[i], fi, _values(q, theta[i], i), Hi)
+        np.testing.assert_allclose(e[3 * i : 3 * i + 3], ei, atol=1e-15)
+        for j in range(i + 1):
+            np.testing.assert_allclose(H[j][3 * i : 3 * i + 3], Hi[j], atol=1e-15)
+        np.testing.assert_allclose(H[n + i][3 * i : 3 * i + 3], Hi[i + 1], atol=1e-15)
+    # and straight against gtsam's numerical derivative, one key at a time
+    for j in range(2 * n):
+        x0 = q[j].copy() if j < n else np.array([theta[j - n]])
+
+        def h(x, j=j):
+            qq, tt = q.copy(), theta.copy()
+            if j < n:
+                qq[j] = x
+            else:
+                tt[j - n] = x[0]
+            vv = gtsam.Values()
+            for i in range(n):
+                vv.insert(F.q_key(i, 0), qq[i].copy())
+                vv.insert(F.drift_key(i, 0), float(tt[i]))
+            return F.frame_orientation_error(tuple(R_meas), R0, tuple(s), tuple(mount), f, vv, None)
+
+        np.testing.assert_allclose(
+            H[j], numericalDerivative11(h, x0, delta=1e-6), atol=TOL_JACOBIAN
+        )
