@@ -156,14 +156,14 @@ def imu_orientation_error(
     nq = len(keys) - 1
     qs = [values.atVector(keys[j]) for j in range(nq)]
     theta = values.atDouble(keys[nq])
-    e, blocks = _imu_residual(R_measured, R_W_0, imu_s, R_mount, qs, theta, H is not None)
+    e, blocks = imu_residual(R_measured, R_W_0, imu_s, R_mount, qs, theta, H is not None)
     if H is not None:
         for j, b in enumerate(blocks):
             H[j] = b
     return e
 
 
-def _imu_residual(
+def imu_residual(
     R_measured: Array,
     R_W_0: Array,
     imu_s: float,
@@ -259,7 +259,7 @@ def frame_orientation_error(
     out = np.empty(3 * n)
     for i in range(n):
         theta = values.atDouble(keys[n + i])
-        e, blocks = _imu_residual(
+        e, blocks = imu_residual(
             R_measured[i], R_W_0, imu_s[i], R_mount[i], qs[: i + 1], theta, want
         )
         out[3 * i : 3 * i + 3] = e

@@ -87,7 +87,7 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
         )
     # Streaming estimators are timed on a slice and extrapolated to the long recording.
     n_stream = 1000 if quick else 10000
-    for name in ("baseline", "reference", "closed-form"):
+    for name in ("baseline", "reference", "closed-form", "ekf"):
         lat = _latency(name, rec, n_stream)
         rows.append(
             {

@@ -12,6 +12,8 @@ with Taylor series instead of a division, so values and Jacobians are finite and
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
@@ -32,6 +34,9 @@ __all__ = [
     "rotation_to_q",
     "ChainPose",
     "forward_kinematics",
+    "chain_tip_single",
+    "segment_pose_single",
+    "sinc_cosc_single",
     "imu_orientations",
     "backbone_points",
     "drift_rotation",
@@ -397,6 +402,45 @@ def rotation_to_q(R: ArrayLike, s: ArrayLike = 1.0) -> tuple[Array, Array]:
     s = np.asarray(s, dtype=float)
     q = np.stack([w[..., 1], -w[..., 0]], axis=-1) / s[..., None]
     return q, w[..., 2]
+
+
+# Single-frame versions for live loops: numpy's per-call overhead dominates 3x3 work, so these
+# use scalar math and build one array each. Tests hold them to the vectorised forms.
+def sinc_cosc_single(d2: float) -> tuple[float, float, float]:
+    """``sin D / D``, ``(1 - cos D) / D^2`` and ``cos D`` from ``D^2`` (series below D = 1e-2)."""
+    if d2 < 1e-4:
+        S = 1.0 - d2 / 6.0 + d2 * d2 / 120.0
+        Cc = 0.5 - d2 / 24.0 + d2 * d2 / 720.0
+        return S, Cc, 1.0 - d2 * Cc
+    D = math.sqrt(d2)
+    return math.sin(D) / D, 2.0 * math.sin(0.5 * D) ** 2 / d2, math.cos(D)
+
+
+def segment_pose_single(dx: float, dy: float, length: float) -> tuple[Array, Array]:
+    """``R(q)`` and ``t(q, L)`` of one segment (seed eqs. 1-2, conventions.md), scalar-lean."""
+    S, Cc, c = sinc_cosc_single(dx * dx + dy * dy)
+    xy = dx * dy * Cc
+    R = np.array(
+        [
+            [1.0 - dx * dx * Cc, -xy, dx * S],
+            [-xy, 1.0 - dy * dy * Cc, dy * S],
+            [-dx * S, -dy * S, c],
+        ]
+    )
+    return R, np.array([length * Cc * dx, length * Cc * dy, length * S])
+
+
+def chain_tip_single(q: ArrayLike, lengths: ArrayLike, R_W_0: ArrayLike) -> Array:
+    """Last tip position in W for one configuration (n, 2), m: :func:`forward_kinematics`'s
+    ``tip`` without its batch machinery."""
+    q = np.asarray(q, dtype=float)
+    R = np.asarray(R_W_0, dtype=float)
+    p = np.zeros(3)
+    for i in range(q.shape[0]):
+        R_i, t_i = segment_pose_single(float(q[i, 0]), float(q[i, 1]), float(lengths[i]))
+        p = p + R @ t_i
+        R = R @ R_i
+    return p
 
 
 # --------------------------------------------------------------------------------------------

@@ -245,3 +245,16 @@ def test_log_near_pi_and_tiny_angles(rng):
         w = axis * angle
         back = k.log_so3(k.exp_so3(w))
         np.testing.assert_allclose(back, w, atol=1e-9 if angle > 3 else 1e-14)
+
+
+def test_single_frame_helpers_match_vectorised(rng):
+    for q in [np.zeros((2, 2)), np.array([[1e-5, -3e-6], [2e-3, 0.0]]), rng.normal(size=(3, 2))]:
+        L = rng.uniform(0.1, 0.5, len(q))
+        R0 = Rotation.random(random_state=int(rng.integers(1000))).as_matrix()
+        np.testing.assert_allclose(
+            k.chain_tip_single(q, L, R0), k.forward_kinematics(q, L, R0).tip, atol=1e-15
+        )
+        for i in range(len(q)):
+            R, t = k.segment_pose_single(q[i, 0], q[i, 1], L[i])
+            np.testing.assert_allclose(R, k.segment_rotation(q[i]), atol=1e-15)
+            np.testing.assert_allclose(t, k.segment_translation(q[i], L[i]), atol=1e-15)

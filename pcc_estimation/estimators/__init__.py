@@ -9,6 +9,7 @@ import dataclasses
 from typing import Any
 
 from .base import Estimate, Estimator, Frame, estimate_columns, frames_of
+from .ekf import EKFEstimator
 from .graph import GraphEstimator, SmootherEstimator
 from .static import BaselineEstimator, ClosedFormEstimator, ReferenceEstimator
 
@@ -32,6 +33,7 @@ ESTIMATORS: dict[str, type[Estimator]] = {
         ClosedFormEstimator,
         GraphEstimator,
         SmootherEstimator,
+        EKFEstimator,
     )
 }
 

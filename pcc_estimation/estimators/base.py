@@ -20,7 +20,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ..calibration import Calibration, calibrate
-from ..kinematics import forward_kinematics, quat_wxyz_to_matrix
+from ..kinematics import chain_tip_single, forward_kinematics, quat_wxyz_to_matrix
 from ..recording import Recording
 
 __all__ = ["Frame", "Estimate", "Estimator", "estimate_columns", "frames_of"]
@@ -241,4 +241,6 @@ class Estimator(ABC):
     def tip(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
         """Tip position in W for configurations ``q`` (..., n, 2), m."""
         cal = self.calibration
+        if np.ndim(q) == 2:  # one frame: the live path
+            return chain_tip_single(q, cal.lengths, cal.R_W_0)
         return forward_kinematics(q, cal.lengths, cal.R_W_0).tip

@@ -17,7 +17,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..calibration import Calibration, calibrate
-from ..kinematics import rotation_to_q, segment_rotation, segment_translation, skew
+from ..kinematics import (
+    rotation_to_q,
+    segment_pose_single,
+    segment_rotation,
+    segment_translation,
+    sinc_cosc_single,
+    skew,
+)
 from ..recording import Recording
 from .base import Estimate, Estimator
 
@@ -123,7 +130,7 @@ class _ChainEstimator(Estimator):
             g = R_prev[2, :]  # R_prev^T e_z
             q[i], drift[i], d = self._solve(M, g, float(cal.imu_s[i]), i, state)
             diag.update(d)
-            R_i, t_i = _seg_pose(float(q[i, 0]), float(q[i, 1]), float(cal.lengths[i]))
+            R_i, t_i = segment_pose_single(float(q[i, 0]), float(q[i, 1]), float(cal.lengths[i]))
             p = p + R_prev @ t_i
             R_prev = R_prev @ R_i
         new = ChainState(q, drift)
@@ -232,30 +239,6 @@ def _seg_rotation_and_jacobian(dx: float, dy: float, s: float) -> tuple[Array, A
     return R, Ru, Rv
 
 
-def _sinc_cosc(d2: float) -> tuple[float, float, float]:
-    """``sin D / D``, ``(1 - cos D) / D^2`` and ``cos D`` from ``D^2`` (series below D = 1e-2)."""
-    if d2 < 1e-4:
-        S = 1.0 - d2 / 6.0 + d2 * d2 / 120.0
-        Cc = 0.5 - d2 / 24.0 + d2 * d2 / 720.0
-        return S, Cc, 1.0 - d2 * Cc
-    D = math.sqrt(d2)
-    return math.sin(D) / D, 2.0 * math.sin(0.5 * D) ** 2 / d2, math.cos(D)
-
-
-def _seg_pose(dx: float, dy: float, length: float) -> tuple[Array, Array]:
-    """``R(q)`` and ``t(q, L)`` of one segment (seed eqs. 1-2, conventions.md), scalar-lean."""
-    S, Cc, c = _sinc_cosc(dx * dx + dy * dy)
-    xy = dx * dy * Cc
-    R = np.array(
-        [
-            [1.0 - dx * dx * Cc, -xy, dx * S],
-            [-xy, 1.0 - dy * dy * Cc, dy * S],
-            [-dx * S, -dy * S, c],
-        ]
-    )
-    return R, np.array([length * Cc * dx, length * Cc * dy, length * S])
-
-
 def _rotation_to_q_single(N: Array, s: float) -> tuple[float, float]:
     """:func:`kinematics.rotation_to_q` for one matrix, without numpy call overhead."""
     vx = 0.5 * (N[2, 1] - N[1, 2])
@@ -266,7 +249,7 @@ def _rotation_to_q_single(N: Array, s: float) -> tuple[float, float]:
     if theta > np.pi - 1e-2:  # the axis is lost in the antisymmetric part near pi
         q, _ = rotation_to_q(N, s)
         return float(q[0]), float(q[1])
-    f = 1.0 / _sinc_cosc(theta * theta)[0]
+    f = 1.0 / sinc_cosc_single(theta * theta)[0]
     return f * vy / s, -f * vx / s
 
 

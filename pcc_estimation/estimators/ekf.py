@@ -1,0 +1,189 @@
+"""Extended Kalman filter on filterpy: state ``[q_1..q_n, theta_1..theta_n]``.
+
+Prediction is a random walk (``F = I``, ``Q`` from densities times ``dt``); the measurement is every
+IMU's calibrated orientation, compared with the model through filterpy's ``residual`` hook as
+``Log(R_hat(x)^T R_measured)`` on SO(3) (the factor graphs' residual, same Jacobians). filterpy's
+update is the Joseph form. Each IMU's reading is gated on its innovation (chi-square, 3 dof). A
+reading that fails the gate is skipped as an outlier, unless it persists (``jump_after`` frames in
+a row) and reopening that IMU's drift variance explains it: then it is a drift jump (magnetometer
+loss), taken with the reopened drift.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from ..calibration import Calibration
+from ..factors import imu_residual
+from .base import Estimate, Estimator
+
+__all__ = ["EKFParams", "EKFEstimator"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EKFParams:
+    """Noise model of the EKF (densities scale with the frame interval)."""
+
+    # IMU orientation noise per axis, deg; None: from the calibration window's scatter.
+    orientation_sigma_deg: float | None = None
+    min_orientation_sigma_deg: float = 0.1  # deg
+    q_walk: float = 0.5  # random walk of q, rad/sqrt(s)
+    drift_walk_deg: float = 0.1  # random walk of each drift, deg/sqrt(s)
+    prior_q_sigma_deg: float = 0.5  # at calibration, deg
+    prior_drift_sigma_deg: float = 0.2  # at calibration, deg
+    gate_probability: float = 0.9999  # innovations beyond this chi-square(3) quantile are gated
+    reset_drift_sigma_deg: float = 45.0  # drift std when testing (and taking) a jump, deg
+    jump_after: int = 2  # consecutive gated frames a drift jump must persist before it is taken
+
+
+@dataclass(frozen=True, eq=False)
+class EKFState:
+    """Filter state between frames."""
+
+    t: float  # s (NaN before the first frame)
+    x: Array  # (3n,) [q flattened (2n), drift (n)], rad
+    P: Array  # (3n, 3n)
+    gated: Array  # (n,) consecutive frames each IMU's reading was gated out
+
+
+def _nis(H: Array, P: Array, R: Array, e: Array) -> float:
+    """Normalised innovation squared ``e^T (H P H^T + R)^-1 e``."""
+    S = H @ P @ H.T + R
+    return float(e @ np.linalg.solve(S, e))
+
+
+class EKFEstimator(Estimator):
+    """Extended Kalman filter over ``q`` and the drifts (filterpy ``ExtendedKalmanFilter``).
+
+    Assumes PCC without torsion, drift about gravity as a random walk, ``q`` a random walk,
+    Gaussian IMU noise. A reading whose innovation fails a chi-square gate is skipped as an
+    outlier (``imu{i}_gated``), unless the failure persists and reopening that IMU's drift
+    explains it: a drift jump, taken (``imu{i}_jump``). Writes ``*_std``.
+    """
+
+    name = "ekf"
+    assumptions = (
+        "PCC without torsion; drift about gravity and q as random walks; Joseph-form EKF "
+        "(filterpy) with SO(3) residuals; chi-square gating, drift reopened after a jump."
+    )
+    Params: ClassVar[type] = EKFParams
+    has_std = True
+
+    def diagnostic_columns(self) -> list[str]:
+        n = self.calibration.n
+        return [f"imu{i}_gated" for i in range(1, n + 1)] + [
+            f"imu{i}_jump" for i in range(1, n + 1)
+        ]
+
+    def _initial_state(self, calibration: Calibration) -> EKFState:
+        p = self.params
+        n = calibration.n
+        if p.orientation_sigma_deg is not None:
+            sig = np.full(n, math.radians(p.orientation_sigma_deg))
+        else:
+            per_axis = calibration.spread_deg / math.sqrt(3.0)
+            sig = np.radians(np.maximum(per_axis, p.min_orientation_sigma_deg))
+        self._R_blocks = [np.eye(3) * s * s for s in sig]
+        self._gate = float(chi2.ppf(p.gate_probability, 3))
+        self._kf = ExtendedKalmanFilter(dim_x=3 * n, dim_z=3)
+        P0 = np.diag(
+            [math.radians(p.prior_q_sigma_deg) ** 2] * (2 * n)
+            + [math.radians(p.prior_drift_sigma_deg) ** 2] * n
+        )
+        return EKFState(math.nan, np.zeros(3 * n), P0, np.zeros(n))
+
+    def _step(self, state: EKFState, t: float, R_W_imu: Array) -> tuple[EKFState, Estimate]:
+        cal = self.calibration
+        p = self.params
+        n = cal.n
+        kf = self._kf
+        kf.x = state.x.reshape(-1, 1).copy()
+        kf.P = state.P.copy()
+        if math.isfinite(state.t):
+            dt = max(t - state.t, 1e-6)
+            kf.F = np.eye(3 * n)
+            kf.Q = np.diag(
+                [p.q_walk**2 * dt] * (2 * n) + [math.radians(p.drift_walk_deg) ** 2 * dt] * n
+            )
+            kf.predict()
+        gated = state.gated.copy()
+        flags = np.zeros(n)
+        jumps = np.zeros(n)
+        reopened: list[int] = []  # drifts whose reading failed the gate but a jump would explain
+        for i in range(n):
+            # One IMU at a time: each is gated on its own innovation.
+            R_meas = R_W_imu[i]
+            H, e = self._linearize(kf.x[:, 0], R_meas, i)
+            if _nis(H, kf.P, self._R_blocks[i], e) > self._gate:
+                # Is it a drift jump (magnetometer loss)? Reopen this IMU's drift and look again.
+                P_jump = kf.P.copy()
+                j = 2 * n + i
+                P_jump[j, :] = 0.0
+                P_jump[:, j] = 0.0
+                P_jump[j, j] = math.radians(p.reset_drift_sigma_deg) ** 2
+                # One IMU's reading alone always fits some (q_i, theta_i): only persistence
+                # tells a jump from a glitch, so a jump is taken on its jump_after-th frame.
+                explained = _nis(H, P_jump, self._R_blocks[i], e) <= self._gate
+                if explained and gated[i] + 1 >= p.jump_after:
+                    kf.P = P_jump
+                    jumps[i] = 1.0
+                    gated[i] = 0
+                else:  # an outlier (or a jump not yet confirmed): skip the reading
+                    gated[i] += 1
+                    flags[i] = 1.0
+                    if explained:
+                        reopened.append(2 * n + i)
+                    continue
+            else:
+                gated[i] = 0
+            # The residual hook does the comparison on SO(3); z and Hx are placeholders.
+            y = e.reshape(3, 1)
+            kf.update(
+                np.zeros((3, 1)),
+                HJacobian=lambda x, H=H: H,
+                Hx=lambda x: np.zeros((3, 1)),
+                R=self._R_blocks[i],
+                residual=lambda z, hx, y=y: y,
+            )
+        x = kf.x[:, 0].copy()
+        P = 0.5 * (kf.P + kf.P.T)
+        q = x[: 2 * n].reshape(n, 2)
+        drift = x[2 * n :]
+        std = np.sqrt(np.clip(np.diag(P), 0.0, None))
+        # While a possible jump waits for confirmation the drift is not known: say so.
+        std[reopened] = math.radians(p.reset_drift_sigma_deg)
+        new = EKFState(t, x, P, gated)
+        diag = {f"imu{i + 1}_gated": flags[i] for i in range(n)}
+        diag |= {f"imu{i + 1}_jump": jumps[i] for i in range(n)}
+        return new, Estimate(
+            t,
+            q.copy(),
+            drift.copy(),
+            self.tip(q),
+            q_std=std[: 2 * n].reshape(n, 2),
+            drift_std=std[2 * n :],
+            diagnostics=diag,
+        )
+
+    def _linearize(self, x: Array, R_meas: Array, i: int) -> tuple[Array, Array]:
+        """Measurement Jacobian ``H`` (3, 3n) with ``e(x + d) ~ e - H d``, and the residual e."""
+        cal = self.calibration
+        n = cal.n
+        qs = [x[2 * j : 2 * j + 2] for j in range(i + 1)]
+        e, blocks = imu_residual(
+            R_meas, cal.R_W_0, float(cal.imu_s[i]), cal.R_mount[i], qs, float(x[2 * n + i]), True
+        )
+        H = np.zeros((3, 3 * n))
+        for j in range(i + 1):
+            H[:, 2 * j : 2 * j + 2] = -blocks[j]
+        H[:, 2 * n + i] = -blocks[i + 1][:, 0]
+        return H, e

@@ -1,0 +1,63 @@
+"""The filterpy EKF: live equals offline, consistent std, gating, jumps, hard cases."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pcc_estimation import evaluation as ev
+from pcc_estimation import kinematics as k
+from pcc_estimation.calibration import calibrate
+from pcc_estimation.estimators import frames_of, make_estimator
+from pcc_estimation.simulate import SCENARIOS, DriftJump, simulate_recording
+
+from .test_graph_estimators import ACCEPTANCE, _nees
+
+
+def test_step_equals_run():
+    rec = simulate_recording(replace(SCENARIOS["seed-static"], duration=8.0, hold=2.0))
+    est = make_estimator("ekf")
+    offline = est.run(rec)
+    est.reset(calibrate(rec))
+    live = pd.DataFrame([est.step(f).row() for f in frames_of(rec)])[offline.columns]
+    np.testing.assert_allclose(live.to_numpy(), offline.to_numpy(), atol=1e-12, rtol=0)
+    assert (offline["imu2_drift_std"] > 0).all()
+
+
+def test_std_is_consistent():
+    sc = replace(SCENARIOS["seed-static"], duration=150.0, hold=15.0, random_jumps=1, seed=21)
+    rec = simulate_recording(sc)
+    df = make_estimator("ekf", orientation_sigma_deg=sc.noise_deg, drift_walk_deg=0.05).run(rec)
+    nees, (lo, hi) = _nees(rec, df)
+    assert lo < nees < hi, (nees, lo, hi)
+
+
+def test_outlier_is_gated_and_jump_is_taken():
+    sc = replace(
+        SCENARIOS["seed-static"], duration=20.0, hold=4.0, jumps=(DriftJump(12.0, 2, 25.0),)
+    )
+    rec = simulate_recording(sc)
+    # a reading tilted by 20 deg about its x axis: no drift (a heading) explains it
+    bad = 150
+    R = k.quat_wxyz_to_matrix(rec.quat_wxyz[bad, 0]) @ k.exp_so3([np.radians(20), 0, 0])
+    rec.quat_wxyz[bad, 0] = k.matrix_to_quat_wxyz(R)
+    df = make_estimator("ekf").run(rec)
+    assert df.loc[bad, "imu1_gated"] == 1 and df.loc[bad + 1, "imu1_gated"] == 0
+    assert df.loc[: bad + 10, "imu1_jump"].sum() == 0
+    # the skipped reading does not drag the shape: IMU 2 and the motion model carry the frame
+    assert ev.frame_errors(rec, df).loc[bad, "tip_err_pct"] < 1.0
+    jump_rows = np.flatnonzero(df["imu2_jump"].to_numpy() == 1)
+    assert len(jump_rows) >= 1 and abs(rec.t[jump_rows[0]] - 12.0) < 0.2
+    after = rec.t > 12.5
+    err = np.degrees(np.abs(df["imu2_drift"] - rec.gt_drift()[:, 1]))[after]
+    assert err.max() < 1.0
+
+
+@pytest.mark.parametrize("label", list(ACCEPTANCE))
+def test_accuracy_on_hard_cases(label):
+    rec = simulate_recording(ACCEPTANCE[label])
+    s = ev.summarize(ev.frame_errors(rec, make_estimator("ekf").run(rec)), rec)
+    assert s["tip_err_pct"] < 0.6, label
