@@ -48,6 +48,7 @@ def test_compare_on_recordings(rec_dir, tmp_path, capsys):
         "closed-form",
         "graph",
         "smoother",
+        "ekf",
     }
     assert (out / "rec.shapes.png").exists()
 
