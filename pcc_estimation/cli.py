@@ -184,7 +184,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from . import evaluation as ev
-    from .calibration import calibrate
     from .recording import write_recording
 
     out = Path(args.out)
@@ -201,16 +200,22 @@ def cmd_compare(args: argparse.Namespace) -> int:
         print(f"built-in recording: simulated scenario {DEFAULT_SCENARIO!r}, written to {builtin}")
         recs = [(DEFAULT_SCENARIO, rec)]
     rows = []
-    progress = sys.stderr.isatty() and not args.quiet
+    params = _parse_kv(args.param) if len(names) == 1 else {}
+    for n in names:  # bad parameters fail here, before any work is sent out
+        _estimator(n, params, recs[0][1])
+    if args.workers or args.scheduler:
+        from .sweep import run_tasks
+
+        tasks = [(rec, n, params) for _, rec in recs for n in names]
+        runs = iter(run_tasks(_compare_task, tasks, args.scheduler, args.workers))
+    else:
+        progress = sys.stderr.isatty() and not args.quiet
+        runs = (_compare_task((rec, n, params), progress) for _, rec in recs for n in names)
     for label, rec in recs:
-        cal = calibrate(rec)
         ests: dict[str, pd.DataFrame] = {}
         errs: dict[str, pd.DataFrame] = {}
         for name in names:
-            est = _estimator(name, _parse_kv(args.param) if len(names) == 1 else {}, rec)
-            t0 = time.perf_counter()
-            df = est.run(rec, cal, progress=progress)
-            seconds = time.perf_counter() - t0
+            df, seconds = next(runs)
             ests[name] = df
             df.to_csv(out / f"{label}.{name}.csv", index=False)
             try:
@@ -232,6 +237,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     table.to_csv(out / "summary.csv", index=False)
     print(f"estimates, summary.csv and figures in {out.resolve()}")
     return 0
+
+
+def _compare_task(
+    task: tuple[Recording, str, dict[str, Any]], progress: bool = False
+) -> tuple[pd.DataFrame, float]:
+    """One estimator on one recording: its estimates and run time, s (also a Dask task)."""
+    from .calibration import calibrate
+
+    rec, name, params = task
+    est = _estimator(name, params, rec)
+    cal = calibrate(rec)
+    t0 = time.perf_counter()
+    df = est.run(rec, cal, progress=progress)
+    return df, time.perf_counter() - t0
 
 
 def _shape_instants(rec: Recording) -> list[float]:
@@ -358,6 +377,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="estimator parameter, when a single estimator is chosen",
     )
+    c.add_argument(
+        "--workers", type=int, help="run the (recording, estimator) pairs on N local Dask workers"
+    )
+    c.add_argument("--scheduler", metavar="ADDRESS", help="... or on this Dask scheduler")
     add_common(c)
     c.set_defaults(func=cmd_compare)
 

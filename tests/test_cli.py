@@ -119,3 +119,12 @@ def test_help_states_assumptions(capsys):
         main(["reprocess", "--help"])
     out = capsys.readouterr().out
     assert "closed-form:" in out and "No drift model" in out
+
+
+def test_compare_through_dask_equals_serial(rec_dir, tmp_path):
+    args = ["compare", str(rec_dir), "--estimators", "closed-form,ekf", "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--out", str(tmp_path / "b"), "--workers", "2"]) == 0
+    a = pd.read_csv(tmp_path / "a" / "summary.csv").drop(columns=["us_per_frame"])
+    b = pd.read_csv(tmp_path / "b" / "summary.csv").drop(columns=["us_per_frame"])
+    pd.testing.assert_frame_equal(a, b)

@@ -1,0 +1,65 @@
+"""Run independent tasks (a sweep, many recordings) through Dask.
+
+Local processes by default (a ``distributed.LocalCluster``), or any Dask scheduler by address.
+Tasks must be pure functions of their arguments (seeded simulations, file paths), so the results
+are identical whichever workers run them; they come back in task order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+__all__ = ["run_tasks"]
+
+
+def run_tasks(
+    fn: Callable[..., Any],
+    tasks: Sequence[Any],
+    scheduler: str | None = None,
+    workers: int | None = None,
+    serial: bool = False,
+) -> list[Any]:
+    """``[fn(task) for task in tasks]``, computed on a Dask cluster.
+
+    Parameters
+    ----------
+    fn : callable
+        A picklable (module-level) function of one task.
+    tasks : sequence
+        Its arguments.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``). Default: a local cluster of
+        worker processes, started and stopped here.
+    workers : int, optional
+        Local worker processes (default: one per core), one thread each (the estimators are
+        single-threaded Python, and threads would share the GIL).
+    serial : bool
+        Run in this process instead (debugging, or where no cluster is wanted).
+
+    Returns
+    -------
+    list
+        Results in task order.
+    """
+    if serial:
+        return [fn(t) for t in tasks]
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as e:  # pragma: no cover - exercised only without the extra
+        raise RuntimeError(
+            "Dask is not installed: pip install 'pcc-estimation[dask]' (or use serial=True)"
+        ) from e
+    if scheduler is not None:
+        with Client(scheduler) as client:
+            return client.gather(client.map(fn, list(tasks), pure=False))
+    import os
+
+    n = workers or max(1, os.cpu_count() or 1)
+    with (
+        LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        return client.gather(client.map(fn, list(tasks), pure=False))
