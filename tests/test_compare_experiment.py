@@ -58,3 +58,15 @@ def test_table_matches_pcc_evaluate(runs, capsys):
     lines = dict(line.split() for line in capsys.readouterr().out.splitlines()[1:])
     assert float(lines["tip_err_pct"]) == pytest.approx(row["tip_err_pct"], abs=0.006)
     assert float(lines["drift_err_deg"]) == pytest.approx(row["drift_err_deg"], abs=0.006)
+
+
+@pytest.mark.parametrize("label", list(_script().suite()))
+def test_ekf_on_the_whole_suite(label):
+    """The EKF's mean tip error stays below 0.6 % of the length on every suite recording."""
+    from pcc_estimation import evaluation as ev
+    from pcc_estimation.estimators import make_estimator
+    from pcc_estimation.simulate import simulate_recording
+
+    rec = simulate_recording(_script().suite()[label])
+    s = ev.summarize(ev.frame_errors(rec, make_estimator("ekf").run(rec)), rec)
+    assert s["tip_err_pct"] < 0.6, (label, s["tip_err_pct"])
