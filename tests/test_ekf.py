@@ -5,26 +5,16 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from pcc_estimation import evaluation as ev
 from pcc_estimation import kinematics as k
-from pcc_estimation.calibration import calibrate
-from pcc_estimation.estimators import frames_of, make_estimator
+from pcc_estimation.estimators import make_estimator
 from pcc_estimation.simulate import SCENARIOS, DriftJump, simulate_recording
 
 from .test_graph_estimators import ACCEPTANCE, _nees
 
-
-def test_step_equals_run():
-    rec = simulate_recording(replace(SCENARIOS["seed-static"], duration=8.0, hold=2.0))
-    est = make_estimator("ekf")
-    offline = est.run(rec)
-    est.reset(calibrate(rec))
-    live = pd.DataFrame([est.step(f).row() for f in frames_of(rec)])[offline.columns]
-    np.testing.assert_allclose(live.to_numpy(), offline.to_numpy(), atol=1e-12, rtol=0)
-    assert (offline["imu2_drift_std"] > 0).all()
+# Live equals offline for every estimator: tests/test_static_estimators.py::test_step_equals_run.
 
 
 def test_std_is_consistent():

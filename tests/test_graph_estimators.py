@@ -11,7 +11,6 @@ import pytest
 from scipy.stats import chi2
 
 from pcc_estimation import evaluation as ev
-from pcc_estimation.calibration import calibrate
 from pcc_estimation.estimators import frames_of, make_estimator
 from pcc_estimation.simulate import SCENARIOS, DriftJump, simulate_recording
 
@@ -45,15 +44,13 @@ def test_noise_free_matches_closed_form(rng, name):
     np.testing.assert_allclose(d_g, d_c, atol=1e-6)
 
 
-def test_smoother_step_equals_run_and_std_columns():
+@pytest.mark.parametrize("name", [*GRAPH, "ekf"])
+def test_std_columns(name):
+    """(Live equals offline for every estimator: test_static_estimators.test_step_equals_run.)"""
     rec = simulate_recording(replace(SCENARIOS["seed-static"], duration=8.0, hold=2.0))
-    est = make_estimator("smoother")
-    offline = est.run(rec)
-    est.reset(calibrate(rec))
-    live = pd.DataFrame([est.step(f).row() for f in frames_of(rec)])[offline.columns]
-    np.testing.assert_allclose(live.to_numpy(), offline.to_numpy(), atol=1e-9, rtol=0)
+    df = make_estimator(name).run(rec)
     for col in ("seg1_dx_std", "seg2_dy_std", "imu1_drift_std", "imu2_drift_std"):
-        assert (offline[col] > 0).all()
+        assert (df[col] > 0).all()
 
 
 def test_batch_mode_is_offline_only():
