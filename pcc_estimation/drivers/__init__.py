@@ -1,0 +1,1 @@
+"""Hardware drivers: the IMU stream (pyserial) and its frame protocol."""

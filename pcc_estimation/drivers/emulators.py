@@ -1,0 +1,145 @@
+"""Emulated devices on pseudo-terminals, so the real drivers run their real code path.
+
+:class:`PtyDevice` is the far end of a serial port: the driver opens :attr:`PtyDevice.port` with
+pyserial exactly as it would open ``/dev/ttyACM0``, and the emulator writes bytes into the pty
+master. :class:`EmulatedImuBoard` streams ``pcc-imu-frame/1`` frames of a recording and can
+corrupt, truncate, burst, go silent or disconnect on request.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+import tty
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .imu_protocol import encode_frame
+
+__all__ = ["PtyDevice", "Fault", "EmulatedImuBoard"]
+
+
+class PtyDevice:
+    """A pseudo-terminal pair; the driver side is :attr:`port`."""
+
+    def __init__(self) -> None:
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # bytes through untouched (no echo, no CR/LF mapping)
+        self.port = os.ttyname(self._slave)
+        self._closed = False
+
+    def write(self, data: bytes) -> None:
+        """Send bytes to the driver."""
+        view = memoryview(data)
+        while view:
+            n = os.write(self._master, view)
+            view = view[n:]
+
+    def read(self, n: int = 4096, timeout: float = 0.0) -> bytes:
+        """Bytes the driver sent (empty if none within ``timeout`` s)."""
+        import select
+
+        ready, _, _ = select.select([self._master], [], [], timeout)
+        return os.read(self._master, n) if ready else b""
+
+    def disconnect(self) -> None:
+        """Close the device end: the driver's next read fails (as when unplugged)."""
+        if not self._closed:
+            os.close(self._master)
+            os.close(self._slave)
+            self._closed = True
+
+    close = disconnect
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Something to do to frame ``at`` (0-based index of the frames sent)."""
+
+    at: int
+    kind: str  # "corrupt" (flip a payload byte), "truncate" (send the first half only),
+    #            "garbage" (bytes before the frame), "drop" (skip it: a sequence gap),
+    #            "silence" (pause ``seconds`` before it), "disconnect" (close instead)
+    seconds: float = 0.0
+
+
+class EmulatedImuBoard(PtyDevice):
+    """The Arduino streamer: frames of given reports, at a rate, with injected faults.
+
+    Parameters
+    ----------
+    quat_wxyz : ndarray, shape (frames, n, 4)
+        Reports to send (unit quaternions; sent as int16, so 2^-14 resolution).
+    rate_hz : float or None
+        Frame rate; None sends as fast as the pty takes them (a burst).
+    faults : iterable of Fault
+    seed : int
+        For the garbage bytes.
+    """
+
+    def __init__(
+        self,
+        quat_wxyz: np.ndarray,
+        rate_hz: float | None = 100.0,
+        faults: Iterable[Fault] = (),
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        self.quat_wxyz = np.asarray(quat_wxyz, dtype=float)
+        self.rate_hz = rate_hz
+        self.faults = {f.at: f for f in faults}
+        self._rng = np.random.default_rng(seed)
+        self.sent: list[int] = []  # indices of frames sent intact
+        self._thread: threading.Thread | None = None
+
+    def frame_bytes(self, k: int) -> bytes:
+        """Frame k as the firmware encodes it (seq = k, t_us = k / rate)."""
+        dt_us = int(1e6 / self.rate_hz) if self.rate_hz else 10_000
+        q = self.quat_wxyz[k] / np.linalg.norm(self.quat_wxyz[k], axis=1, keepdims=True)
+        return encode_frame(k, k * dt_us, q)
+
+    def run(self) -> None:
+        """Send every frame (blocking), applying the faults."""
+        period = 1.0 / self.rate_hz if self.rate_hz else 0.0
+        t0 = time.monotonic()
+        for k in range(len(self.quat_wxyz)):
+            fault = self.faults.get(k)
+            data = self.frame_bytes(k)
+            if fault is not None:
+                if fault.kind == "disconnect":
+                    self.disconnect()
+                    return
+                if fault.kind == "silence":
+                    time.sleep(fault.seconds)
+                    t0 += fault.seconds
+                elif fault.kind == "drop":
+                    continue
+                elif fault.kind == "corrupt":
+                    b = bytearray(data)
+                    b[12] ^= 0xFF
+                    data = bytes(b)
+                elif fault.kind == "truncate":
+                    data = data[: len(data) // 2]
+                elif fault.kind == "garbage":
+                    junk = self._rng.integers(0, 256, 23, dtype=np.uint8).tobytes()
+                    self.write(junk + b"\xa5")  # ending half a sync, to be nasty
+            if period:
+                delay = t0 + k * period - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            self.write(data)
+            if fault is None or fault.kind in ("garbage", "silence"):
+                self.sent.append(k)
+
+    def start(self) -> None:
+        """Run in a background thread."""
+        self._thread = threading.Thread(target=self.run, daemon=True)
+        self._thread.start()
+
+    def join(self, timeout: float | None = None) -> None:
+        """Wait for the background thread."""
+        if self._thread is not None:
+            self._thread.join(timeout)

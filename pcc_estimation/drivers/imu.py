@@ -1,0 +1,115 @@
+"""IMU stream driver over a serial port (pyserial), for the ``pcc_imu_streamer`` firmware.
+
+Opens the port, parses ``pcc-imu-frame/1`` (``firmware/FRAME.md``) with
+:class:`~pcc_estimation.drivers.imu_protocol.FrameDecoder`, stamps every frame with the host clock
+when its last byte was read, and reports a stalled or unplugged device as an exception with one
+clear line.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import serial
+
+from .imu_protocol import FrameDecoder, ImuFrame
+
+__all__ = ["DeviceError", "DeviceStalled", "DeviceDisconnected", "ImuStream"]
+
+
+class DeviceError(RuntimeError):
+    """A device problem; ``str()`` is one line naming the port."""
+
+
+class DeviceStalled(DeviceError):
+    """No valid frame within the stall timeout."""
+
+
+class DeviceDisconnected(DeviceError):
+    """The port went away (unplugged, or the other end closed)."""
+
+
+class ImuStream:
+    """Frames from the IMU firmware on a serial port.
+
+    Parameters
+    ----------
+    port : str
+        Device path (``/dev/ttyACM0``, or a pty in tests).
+    baudrate : int
+        Serial speed (the firmware's ``Serial.begin`` value).
+    n_imus : int, optional
+        IMUs expected per frame (frames with another count are rejected as garbage).
+    stall_timeout : float
+        Seconds without a valid frame before :class:`DeviceStalled`.
+    serial_kwargs
+        Passed to ``serial.Serial`` (e.g. ``rtscts``).
+    """
+
+    def __init__(
+        self,
+        port: str,
+        baudrate: int = 115200,
+        n_imus: int | None = None,
+        stall_timeout: float = 1.0,
+        **serial_kwargs: Any,
+    ) -> None:
+        self.port = port
+        self.stall_timeout = stall_timeout
+        self.decoder = FrameDecoder(n_imus)
+        try:
+            self._serial = serial.Serial(port, baudrate, timeout=0.05, **serial_kwargs)
+        except (serial.SerialException, OSError) as e:
+            raise DeviceError(f"{port}: cannot open IMU port ({e})") from None
+        self._last_frame = time.monotonic()
+
+    @property
+    def stats(self):
+        """The decoder's counts: frames, CRC errors, bad headers, skipped bytes, dropped."""
+        return self.decoder.stats
+
+    def close(self) -> None:
+        """Close the port (idempotent)."""
+        if self._serial.is_open:
+            self._serial.close()
+
+    def __enter__(self) -> ImuStream:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def read(self) -> list[ImuFrame]:
+        """Frames completed by what the port holds now (waits at most ~50 ms for bytes).
+
+        Raises
+        ------
+        DeviceDisconnected
+            The port reports an error or end of file.
+        DeviceStalled
+            No valid frame for ``stall_timeout`` s.
+        """
+        try:
+            waiting = self._serial.in_waiting
+            data = self._serial.read(max(1, waiting))
+        except (serial.SerialException, OSError) as e:
+            raise DeviceDisconnected(f"{self.port}: IMU device disconnected ({e})") from None
+        now = time.monotonic()
+        frames = self.decoder.feed(data, now) if data else []
+        if frames:
+            self._last_frame = now
+        elif now - self._last_frame > self.stall_timeout:
+            s = self.stats
+            raise DeviceStalled(
+                f"{self.port}: no valid IMU frame for {now - self._last_frame:.1f} s "
+                f"({s.frames} good, {s.crc_errors} CRC errors, {s.skipped_bytes} bytes skipped "
+                "so far): is the firmware running and the baud rate right?"
+            )
+        return frames
+
+    def frames(self) -> Iterator[ImuFrame]:
+        """Every valid frame, as it arrives, until an error is raised or the port is closed."""
+        while self._serial.is_open:
+            yield from self.read()

@@ -1,0 +1,238 @@
+"""Encoding and incremental decoding of ``pcc-imu-frame/1`` (``firmware/FRAME.md``).
+
+:class:`FrameDecoder` is fed raw bytes as they arrive and returns every complete, CRC-valid frame.
+It resynchronises after garbage or a torn frame (drop one byte, look for the next sync), rejects
+CRC failures, counts frames lost to sequence gaps, and never invents a frame.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "SYNC",
+    "QUAT_SCALE",
+    "ImuFrame",
+    "DecoderStats",
+    "FrameDecoder",
+    "crc16_ccitt",
+    "encode_frame",
+    "frame_length",
+]
+
+SYNC = b"\xa5\x5a"
+QUAT_SCALE = 1.0 / (1 << 14)  # BNO055 quaternion LSB
+GYRO_SCALE = np.pi / 180.0 / 16.0  # rad/s per LSB (1/16 deg/s)
+ACCEL_SCALE = 1.0 / 100.0  # m/s^2 per LSB
+MAG_SCALE = 1.0 / 16.0  # uT per LSB
+_HEADER = struct.Struct("<BBHI")  # flags, n, seq, t_us (after the sync)
+_MAX_IMUS = 16
+_FUSED_BLOCK = 9
+_RAW_BLOCK = 27
+
+
+def _crc_table() -> list[int]:
+    table = []
+    for b in range(256):
+        crc = b << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
+        table.append(crc & 0xFFFF)
+    return table
+
+
+_CRC_TABLE = _crc_table()
+
+
+def crc16_ccitt(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF), as the firmware computes it (bitwise
+    there, by table here: the same function)."""
+    table = _CRC_TABLE
+    for byte in data:
+        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
+    return crc
+
+
+def frame_length(n: int, raw: bool) -> int:
+    """Bytes in a frame of n IMUs: sync, header, blocks, CRC."""
+    return 2 + _HEADER.size + n * (_RAW_BLOCK if raw else _FUSED_BLOCK) + 2
+
+
+@dataclass(frozen=True, eq=False)
+class ImuFrame:
+    """One decoded frame.
+
+    Attributes
+    ----------
+    seq : int
+        Frame counter (uint16).
+    t_us : int
+        Microcontroller time, us (uint32, wraps).
+    quat_wxyz : ndarray, shape (n, 4)
+        Orientation each IMU reports (its own reference), as sent (norm ~1).
+    calib : ndarray of int, shape (n, 4)
+        Calibration status sys, gyro, accel, mag (0..3).
+    gyro, accel, mag : ndarray, shape (n, 3), or None
+        Raw mode: rad/s, m/s^2, uT in the sensor frame.
+    host_time : float
+        Host clock (``time.monotonic``) when the frame's last byte was read, s.
+    """
+
+    seq: int
+    t_us: int
+    quat_wxyz: NDArray[np.float64]
+    calib: NDArray[np.int64]
+    gyro: NDArray[np.float64] | None = None
+    accel: NDArray[np.float64] | None = None
+    mag: NDArray[np.float64] | None = None
+    host_time: float = float("nan")
+
+
+def encode_frame(
+    seq: int,
+    t_us: int,
+    quat_wxyz: NDArray[np.float64],
+    calib: NDArray[np.int64] | None = None,
+    gyro: NDArray[np.float64] | None = None,
+    accel: NDArray[np.float64] | None = None,
+    mag: NDArray[np.float64] | None = None,
+) -> bytes:
+    """The bytes the firmware sends for one frame (used by the device emulator and tests).
+
+    Parameters
+    ----------
+    seq, t_us : int
+        Counter and microcontroller time (wrapped to uint16 / uint32).
+    quat_wxyz : ndarray, shape (n, 4)
+        Unit quaternions; sent as int16 at 2^14 per unit.
+    calib : ndarray, shape (n, 4), optional
+        Calibration status (default all 3).
+    gyro, accel, mag : ndarray, shape (n, 3), optional
+        All three for raw mode: rad/s, m/s^2, uT.
+    """
+    quat_wxyz = np.asarray(quat_wxyz, dtype=float)
+    n = len(quat_wxyz)
+    if not 1 <= n <= _MAX_IMUS:
+        raise ValueError(f"a frame holds 1..{_MAX_IMUS} IMUs, got {n}")
+    raw = gyro is not None
+    calib = np.full((n, 4), 3) if calib is None else np.asarray(calib)
+    body = bytearray(_HEADER.pack(1 if raw else 0, n, seq & 0xFFFF, t_us & 0xFFFFFFFF))
+    for i in range(n):
+        q = np.clip(np.round(quat_wxyz[i] / QUAT_SCALE), -32768, 32767).astype(int)
+        body += struct.pack("<4h", *q.tolist())
+        c = calib[i]
+        body.append((int(c[0]) << 6) | (int(c[1]) << 4) | (int(c[2]) << 2) | int(c[3]))
+        if raw:
+            for vec, scale in ((gyro, GYRO_SCALE), (accel, ACCEL_SCALE), (mag, MAG_SCALE)):
+                v = np.clip(np.round(np.asarray(vec[i]) / scale), -32768, 32767).astype(int)
+                body += struct.pack("<3h", *v.tolist())
+    return SYNC + bytes(body) + struct.pack("<H", crc16_ccitt(bytes(body)))
+
+
+@dataclass
+class DecoderStats:
+    """What the decoder saw (counts since it was created)."""
+
+    frames: int = 0  # good frames delivered
+    crc_errors: int = 0  # frames with a sync and a plausible header but a wrong CRC
+    bad_headers: int = 0  # syncs followed by an impossible header (garbage)
+    skipped_bytes: int = 0  # bytes discarded while resynchronising
+    dropped: int = 0  # frames missing according to sequence gaps
+    last_seq: int | None = None
+    history: list[str] = field(default_factory=list)  # first few problems, for messages
+
+
+def _decode(buf: bytes, host_time: float) -> ImuFrame:
+    flags, n, seq, t_us = _HEADER.unpack_from(buf, 2)
+    raw = bool(flags & 1)
+    off = 2 + _HEADER.size
+    quat = np.empty((n, 4))
+    calib = np.empty((n, 4), dtype=np.int64)
+    vecs = np.empty((3, n, 3)) if raw else None
+    for i in range(n):
+        quat[i] = np.array(struct.unpack_from("<4h", buf, off)) * QUAT_SCALE
+        c = buf[off + 8]
+        calib[i] = ((c >> 6) & 3, (c >> 4) & 3, (c >> 2) & 3, c & 3)
+        off += _FUSED_BLOCK
+        if raw:
+            for j, scale in enumerate((GYRO_SCALE, ACCEL_SCALE, MAG_SCALE)):
+                vecs[j, i] = np.array(struct.unpack_from("<3h", buf, off)) * scale
+                off += 6
+    if raw:
+        return ImuFrame(seq, t_us, quat, calib, vecs[0], vecs[1], vecs[2], host_time)
+    return ImuFrame(seq, t_us, quat, calib, host_time=host_time)
+
+
+class FrameDecoder:
+    """Incremental parser: ``feed(bytes) -> list[ImuFrame]``.
+
+    Parameters
+    ----------
+    expected_imus : int, optional
+        Reject (as bad headers) frames with another IMU count, so garbage that happens to contain
+        a sync cannot pass as a frame of the wrong shape.
+    """
+
+    def __init__(self, expected_imus: int | None = None) -> None:
+        self._buf = bytearray()
+        self.expected_imus = expected_imus
+        self.stats = DecoderStats()
+
+    def _note(self, msg: str) -> None:
+        if len(self.stats.history) < 20:
+            self.stats.history.append(msg)
+
+    def feed(self, data: bytes, host_time: float = float("nan")) -> list[ImuFrame]:
+        """Add received bytes; return the complete valid frames they finish, in order."""
+        self._buf += data
+        out: list[ImuFrame] = []
+        buf = self._buf
+        while True:
+            start = buf.find(SYNC)
+            if start < 0:
+                # keep a trailing 0xA5: it may be the first half of the next sync
+                keep = 1 if buf.endswith(SYNC[:1]) else 0
+                self.stats.skipped_bytes += len(buf) - keep
+                del buf[: len(buf) - keep]
+                break
+            if start:
+                self.stats.skipped_bytes += start
+                del buf[:start]
+            if len(buf) < 2 + _HEADER.size:
+                break
+            flags, n, _, _ = _HEADER.unpack_from(buf, 2)
+            if (
+                flags & 0xFE
+                or not 1 <= n <= _MAX_IMUS
+                or (self.expected_imus is not None and n != self.expected_imus)
+            ):
+                self.stats.bad_headers += 1
+                self.stats.skipped_bytes += 1
+                del buf[:1]
+                continue
+            length = frame_length(n, bool(flags & 1))
+            if len(buf) < length:
+                break
+            body = bytes(buf[2 : length - 2])
+            (crc,) = struct.unpack_from("<H", buf, length - 2)
+            if crc16_ccitt(body) != crc:
+                self.stats.crc_errors += 1
+                self._note("CRC mismatch")
+                self.stats.skipped_bytes += 1
+                del buf[:1]  # the frame may be torn: its tail can hold the next sync
+                continue
+            frame = _decode(bytes(buf[:length]), host_time)
+            del buf[:length]
+            if self.stats.last_seq is not None:
+                gap = (frame.seq - self.stats.last_seq - 1) & 0xFFFF
+                if gap:
+                    self.stats.dropped += gap
+                    self._note(f"{gap} frame(s) missing before seq {frame.seq}")
+            self.stats.last_seq = frame.seq
+            self.stats.frames += 1
+            out.append(frame)
+        return out

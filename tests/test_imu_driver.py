@@ -1,0 +1,153 @@
+"""IMU frame protocol and the pyserial driver, through a pty against an emulated board."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from pcc_estimation.drivers.emulators import EmulatedImuBoard, Fault
+from pcc_estimation.drivers.imu import DeviceDisconnected, DeviceStalled, ImuStream
+from pcc_estimation.drivers.imu_protocol import (
+    QUAT_SCALE,
+    FrameDecoder,
+    crc16_ccitt,
+    encode_frame,
+    frame_length,
+)
+
+
+def _quats(rng, frames, n):
+    q = rng.normal(size=(frames, n, 4))
+    return q / np.linalg.norm(q, axis=2, keepdims=True)
+
+
+def test_crc_check_value():
+    assert crc16_ccitt(b"123456789") == 0x29B1  # CRC-16/CCITT-FALSE
+
+
+def test_frame_md_example():
+    data = encode_frame(7, 1000, np.array([[1.0, 0, 0, 0]]), calib=np.array([[3, 3, 3, 3]]))
+    assert data[:19].hex(" ") == "a5 5a 00 01 07 00 e8 03 00 00 00 40 00 00 00 00 00 00 ff"
+    assert len(data) == frame_length(1, raw=False) == 21
+
+
+def test_roundtrip_fused_and_raw(rng):
+    q = _quats(rng, 1, 3)[0]
+    frame = FrameDecoder().feed(encode_frame(65535, 2**32 - 1, q))[0]
+    assert frame.seq == 65535 and frame.t_us == 2**32 - 1
+    np.testing.assert_allclose(frame.quat_wxyz, q, atol=QUAT_SCALE / 2 + 1e-12)
+    g, a, m = rng.normal(size=(3, 3, 3))
+    raw = FrameDecoder().feed(encode_frame(1, 5, q, gyro=g, accel=9 * a, mag=40 * m))[0]
+    np.testing.assert_allclose(raw.gyro, g, atol=np.pi / 180 / 32 + 1e-12)
+    np.testing.assert_allclose(raw.accel, 9 * a, atol=0.005 + 1e-12)
+    np.testing.assert_allclose(raw.mag, 40 * m, atol=1 / 32 + 1e-12)
+
+
+def test_decoder_faults_every_good_frame_none_invented(rng):
+    q = _quats(rng, 40, 2)
+    frames = [encode_frame(k, 1000 * k, q[k]) for k in range(40)]
+    stream = bytearray()
+    good = []
+    for k, f in enumerate(frames):
+        if k == 5:
+            stream += rng.integers(0, 256, 50, dtype=np.uint8).tobytes() + b"\xa5\x5a\x00"
+        if k == 10:  # torn: half a frame, then the next one
+            stream += f[: len(f) // 2]
+            continue
+        if k == 15:  # corrupted payload
+            b = bytearray(f)
+            b[14] ^= 0x55
+            stream += b
+            continue
+        if k == 20:  # lost on the wire
+            continue
+        stream += f
+        good.append(k)
+    dec = FrameDecoder(expected_imus=2)
+    out = []
+    for i in range(0, len(stream), 7):  # arrives in small pieces
+        out += dec.feed(bytes(stream[i : i + 7]))
+    assert [f.seq for f in out] == good
+    for f in out:
+        np.testing.assert_allclose(f.quat_wxyz, q[f.seq], atol=QUAT_SCALE)
+    assert dec.stats.crc_errors >= 2  # the torn frame and the corrupted one
+    assert dec.stats.dropped == 3  # 10, 15 and 20 missing from the sequence
+
+
+def test_sequence_wrap_is_not_a_gap():
+    dec = FrameDecoder()
+    q = np.array([[1.0, 0, 0, 0]])
+    dec.feed(encode_frame(65535, 0, q) + encode_frame(0, 1, q))
+    assert dec.stats.dropped == 0 and dec.stats.frames == 2
+
+
+def _collect(stream: ImuStream, until: float, count: int | None = None) -> list:
+    out = []
+    while time.monotonic() < until and (count is None or len(out) < count):
+        out += stream.read()
+    return out
+
+
+def test_through_pty_with_faults(rng):
+    q = _quats(rng, 60, 2)
+    faults = [
+        Fault(3, "garbage"),
+        Fault(8, "corrupt"),
+        Fault(12, "truncate"),
+        Fault(20, "drop"),
+        Fault(30, "garbage"),
+        Fault(41, "corrupt"),
+    ]
+    board = EmulatedImuBoard(q, rate_hz=200.0, faults=faults, seed=3)
+    with ImuStream(board.port, n_imus=2, stall_timeout=2.0) as stream:
+        board.start()
+        got = _collect(stream, time.monotonic() + 3.0, count=len(q) - 4)
+        board.join(1.0)
+    assert [f.seq for f in got] == board.sent  # every good frame, in order, none invented
+    for f in got:
+        np.testing.assert_allclose(f.quat_wxyz, q[f.seq], atol=QUAT_SCALE)
+    assert stream.stats.crc_errors >= 3
+    assert stream.stats.dropped == 4  # 8, 12, 20, 41
+    assert all(np.isfinite(f.host_time) for f in got)
+    board.close()
+
+
+def test_burst_is_delivered_whole(rng):
+    q = _quats(rng, 300, 2)
+    board = EmulatedImuBoard(q, rate_hz=None)
+    with ImuStream(board.port, n_imus=2) as stream:
+        board.start()
+        got = _collect(stream, time.monotonic() + 5.0, count=300)
+    assert [f.seq for f in got] == list(range(300))
+    board.close()
+
+
+def test_silence_is_reported(rng):
+    q = _quats(rng, 10, 1)
+    board = EmulatedImuBoard(q, rate_hz=100.0, faults=[Fault(5, "silence", seconds=1.0)])
+    with ImuStream(board.port, n_imus=1, stall_timeout=0.3) as stream:
+        board.start()
+        with pytest.raises(DeviceStalled, match=r"no valid IMU frame for 0\.\d s \(5 good"):
+            _collect(stream, time.monotonic() + 1.0)
+    board.join(2.0)
+    board.close()
+
+
+def test_disconnect_is_reported(rng):
+    q = _quats(rng, 20, 1)
+    board = EmulatedImuBoard(q, rate_hz=100.0, faults=[Fault(10, "disconnect")])
+    stream = ImuStream(board.port, n_imus=1, stall_timeout=5.0)
+    board.start()
+    with pytest.raises(DeviceDisconnected, match="IMU device disconnected"):
+        _collect(stream, time.monotonic() + 2.0)
+    stream.close()
+    board.join(1.0)
+
+
+def test_unopenable_port_is_one_line():
+    from pcc_estimation.drivers.imu import DeviceError
+
+    with pytest.raises(DeviceError, match="/dev/nonexistent-imu: cannot open IMU port"):
+        ImuStream("/dev/nonexistent-imu")
