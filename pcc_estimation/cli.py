@@ -70,6 +70,8 @@ def _estimator(name: str, params: dict[str, Any], rec: Recording | None = None):
 
 def _load(path: str, skip_bad: bool) -> Recording:
     rec = read_recording(path, skip_bad=skip_bad)
+    for note in rec.notes:
+        print(f"pcc: note: {note}", file=sys.stderr)
     if rec.bad_rows:
         first = "; ".join(str(b) for b in rec.bad_rows[:3])
         more = f" (+{len(rec.bad_rows) - 3} more)" if len(rec.bad_rows) > 3 else ""

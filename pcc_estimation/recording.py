@@ -9,9 +9,10 @@ input), marked invalid, counted and described in :attr:`Recording.bad_rows`.
 
 from __future__ import annotations
 
+import io
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -342,6 +343,7 @@ class Recording:
     valid: NDArray[np.bool_]
     bad_rows: tuple[BadRow, ...] = ()
     source: str = "<memory>"
+    notes: tuple[str, ...] = ()  # things the reader fixed up and wants reported
 
     @property
     def n(self) -> int:
@@ -561,16 +563,30 @@ def read_recording(path: str | Path, *, skip_bad: bool = False) -> Recording:
     csv = path / "frames.csv"
     if not csv.exists():
         raise RecordingError(f"{csv}: no such file")
+    source: Any = csv
+    notes: tuple[str, ...] = ()
+    with open(csv, "rb") as fh:
+        fh.seek(0, 2)
+        size = fh.tell()
+        fh.seek(max(0, size - 1))
+        complete = size == 0 or fh.read(1) == b"\n"
+    if not complete:
+        # A recorder stopped by a crash or Ctrl-C can leave half a line: drop that one line.
+        data = csv.read_bytes()
+        cut = data.rfind(b"\n") + 1
+        source = io.BytesIO(data[:cut])
+        notes = (f"{csv}: last line incomplete (recording cut short), ignored",)
     try:
         # Read every cell as text first would be slow on long recordings; pandas infers numeric
         # columns and leaves the others as object, which _validate converts and checks.
-        raw = pd.read_csv(csv, skipinitialspace=True, low_memory=False)
+        raw = pd.read_csv(source, skipinitialspace=True, low_memory=False)
     except pd.errors.ParserError as e:
         raise RecordingError(f"{csv}: malformed CSV ({str(e).strip().splitlines()[-1]})") from None
     except pd.errors.EmptyDataError:
         raise RecordingError(f"{csv}: empty file") from None
     raw.columns = [str(c).strip() for c in raw.columns]
-    return _validate(meta, raw, skip_bad, str(csv))
+    rec = _validate(meta, raw, skip_bad, str(csv))
+    return replace(rec, notes=notes) if notes else rec
 
 
 def write_recording(
