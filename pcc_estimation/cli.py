@@ -280,6 +280,65 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_live(args: argparse.Namespace) -> int:
+    from .drivers.imu import ImuStream
+    from .live import run_live
+
+    est = _estimator(args.estimator, _parse_kv(args.param))
+    report = None if args.quiet else print
+    if args.sim:
+        from dataclasses import replace
+
+        from .drivers.emulators import EmulatedImuBoard
+        from .simulate import SCENARIOS, simulate_recording
+
+        # the emulated board sends orientations only (the tendon encoders are the motor driver's)
+        sc = replace(
+            SCENARIOS[args.scenario], duration=args.duration + 1.0, raw=False, tendons=False
+        )
+        if args.rate:
+            sc = replace(sc, rate_hz=args.rate)
+        rec = simulate_recording(sc)
+        board = EmulatedImuBoard(rec.quat_wxyz, rate_hz=sc.rate_hz)
+        print(f"simulated robot {sc.name!r} behind an emulated IMU board on {board.port}")
+        with ImuStream(board.port, n_imus=rec.n, stall_timeout=2.0) as stream:
+            board.start()
+            stats = run_live(
+                stream,
+                est,
+                rec.robot,
+                sc.rate_hz,
+                args.duration,
+                args.record,
+                calibration_s=sc.straight_until,
+                report=report,
+                name="live-sim",
+            )
+        board.stop()
+    else:
+        if not args.imu_port or not args.meta:
+            raise CliError("pcc live needs --sim, or --imu-port PORT with --meta META.json")
+        from .recording import read_meta
+
+        meta = read_meta(args.meta)
+        with ImuStream(args.imu_port, args.baud, n_imus=meta.robot.n) as stream:
+            stats = run_live(
+                stream,
+                est,
+                meta.robot,
+                meta.rate_hz,
+                args.duration,
+                args.record,
+                calibration_s=args.calibration,
+                report=report,
+                name=meta.name,
+            )
+    print(stats.summary())
+    if args.record:
+        print(f"recording and estimates.csv in {args.record}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
@@ -396,6 +455,35 @@ def build_parser() -> argparse.ArgumentParser:
     add_common(k)
     k.set_defaults(func=cmd_calibrate)
 
+    lv = sub.add_parser(
+        "live",
+        help="live estimation from the IMUs (or a simulated robot), recorded",
+        description="Read the IMU stream, calibrate from the first seconds (robot straight and "
+        "still), estimate every frame and print rate, latency and drift. --sim runs a "
+        "simulated robot behind an emulated IMU board on a pseudo-terminal, through the real "
+        "driver.",
+        epilog=_estimator_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    lv.add_argument("--sim", action="store_true", help="simulated robot and emulated IMU board")
+    lv.add_argument("--scenario", default="seed-dynamic", help="simulator preset for --sim")
+    lv.add_argument("--rate", type=float, help="frame rate for --sim, Hz")
+    lv.add_argument("--imu-port", help="serial port of the IMU board (hardware)")
+    lv.add_argument("--baud", type=int, default=115200, help="IMU port baud rate")
+    lv.add_argument("--meta", help="meta.json giving the robot geometry (hardware)")
+    lv.add_argument(
+        "--calibration",
+        type=float,
+        default=2.0,
+        help="straight calibration window at the start, s (hardware)",
+    )
+    lv.add_argument("--duration", type=float, default=10.0, help="seconds to run")
+    lv.add_argument("--estimator", default="closed-form", choices=est_names)
+    lv.add_argument("--param", action="append", metavar="KEY=VALUE", help="estimator parameter")
+    lv.add_argument("--record", metavar="DIR", help="record frames and estimates into DIR")
+    lv.add_argument("--quiet", action="store_true", help="no status lines")
+    lv.set_defaults(func=cmd_live)
+
     b = sub.add_parser(
         "bench",
         help="speed benchmarks (table)",
@@ -412,7 +500,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (CliError, RecordingError, ValueError, OSError) as e:
+    except (CliError, RecordingError, ValueError, OSError, RuntimeError) as e:
         if args.debug:
             raise
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__

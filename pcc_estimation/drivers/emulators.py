@@ -94,6 +94,7 @@ class EmulatedImuBoard(PtyDevice):
         self._rng = np.random.default_rng(seed)
         self.sent: list[int] = []  # indices of frames sent intact
         self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
 
     def frame_bytes(self, k: int) -> bytes:
         """Frame k as the firmware encodes it (seq = k, t_us = k / rate)."""
@@ -106,6 +107,8 @@ class EmulatedImuBoard(PtyDevice):
         period = 1.0 / self.rate_hz if self.rate_hz else 0.0
         t0 = time.monotonic()
         for k in range(len(self.quat_wxyz)):
+            if self._stop.is_set():
+                return
             fault = self.faults.get(k)
             data = self.frame_bytes(k)
             if fault is not None:
@@ -143,3 +146,9 @@ class EmulatedImuBoard(PtyDevice):
         """Wait for the background thread."""
         if self._thread is not None:
             self._thread.join(timeout)
+
+    def stop(self) -> None:
+        """Stop sending (waits for the thread), then close the device."""
+        self._stop.set()
+        self.join(5.0)
+        self.disconnect()
