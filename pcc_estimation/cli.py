@@ -339,6 +339,40 @@ def cmd_live(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_import_mocap(args: argparse.Namespace) -> int:
+    from .mocap import estimate_time_offset, mocap_columns, read_motive_csv
+    from .recording import write_recording
+
+    rec = _load(args.recording, args.skip_bad)
+    bodies = read_motive_csv(args.csv, up_axis=args.up)
+    names = dict(kv.split("=", 1) for kv in _kv_list(args.map, "--map BODY=NAME"))
+    offset = args.offset
+    if offset is None:
+        last = max((b for b in names if b.startswith("seg")), default=None)
+        if last is None:
+            raise CliError("--offset is needed when no segN body is mapped (to align on)")
+        offset = estimate_time_offset(rec, bodies[names[last]], int(last[3:]), args.max_offset)
+        print(f"time offset from angular speeds of {last}: {offset:+.4f} s")
+    cols = mocap_columns(rec, bodies, names, offset)
+    frames = rec.frames.drop(columns=[c for c in cols.columns if c in rec.frames.columns])
+    frames = pd.concat([frames.reset_index(drop=True), cols], axis=1)
+    out = write_recording(args.out, rec.meta, frames)
+    occluded = {b: int(cols[f"mc_{b}_x"].isna().sum()) for b in names}
+    print(f"wrote {out} with mc_ columns for {', '.join(names)} (blank frames: {occluded})")
+    return 0
+
+
+def _kv_list(values: list[str] | None, what: str) -> list[str]:
+    out = []
+    for v in values or []:
+        if "=" not in v:
+            raise CliError(f"{what} expected, got {v!r}")
+        out.append(v)
+    if not out:
+        raise CliError(f"at least one {what} is needed")
+    return out
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
@@ -483,6 +517,28 @@ def build_parser() -> argparse.ArgumentParser:
     lv.add_argument("--record", metavar="DIR", help="record frames and estimates into DIR")
     lv.add_argument("--quiet", action="store_true", help="no status lines")
     lv.set_defaults(func=cmd_live)
+
+    im = sub.add_parser(
+        "import-mocap",
+        help="add motion-capture poses from an OptiTrack Motive CSV export",
+        description="Read a Motive CSV export (quaternion rotations), align it in time with a "
+        "recording (given offset, or estimated from angular speeds) and write a copy of the "
+        "recording with mc_ columns (slerp-resampled; blank where occluded).",
+    )
+    im.add_argument("csv", help="Motive CSV export")
+    im.add_argument("--recording", required=True, help="IMU recording folder")
+    im.add_argument(
+        "--map",
+        action="append",
+        metavar="BODY=NAME",
+        help="project body (base, seg1, ...) = Motive rigid body name (repeatable)",
+    )
+    im.add_argument("--offset", type=float, help="Motive time at the recording's t = 0, s")
+    im.add_argument("--max-offset", type=float, default=10.0, help="search range, s")
+    im.add_argument("--up", choices=["y", "z"], default="y", help="Motive's up axis")
+    im.add_argument("--out", required=True, help="recording folder to write")
+    add_common(im)
+    im.set_defaults(func=cmd_import_mocap)
 
     b = sub.add_parser(
         "bench",

@@ -1,0 +1,218 @@
+"""OptiTrack Motive CSV exports: read rigid bodies, align them in time with an IMU recording.
+
+Motive writes a metadata row, a blank row, then ``Type``, ``Name``, ``ID``, the category
+(``Rotation``/``Position``) and the axis row (``Frame, Time (Seconds), X, Y, Z, W, X, Y, Z``),
+then one row per frame; an occluded body has blank cells. Quaternions are ``X, Y, Z, W`` there
+and become ``(w, x, y, z)`` here. Motive's world is Y-up by default; ``up_axis="y"`` turns it
+into the project's Z-up world (``x, -z, y``).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation, Slerp
+
+from .kinematics import log_so3, quat_wxyz_to_matrix
+from .recording import Recording, RecordingError
+
+__all__ = ["RigidBody", "read_motive_csv", "mocap_columns", "estimate_time_offset"]
+
+Array = NDArray[np.float64]
+# Motive Y-up -> project Z-up: p_W = _Y_UP @ p_motive
+_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class RigidBody:
+    """One rigid body's track.
+
+    Attributes
+    ----------
+    t : ndarray, shape (frames,)
+        Motive time, s.
+    p : ndarray, shape (frames, 3)
+        Position in W, m (NaN where occluded).
+    quat_wxyz : ndarray, shape (frames, 4)
+        Orientation in W (NaN where occluded).
+    """
+
+    name: str
+    t: Array
+    p: Array
+    quat_wxyz: Array
+
+
+def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody]:
+    """Rigid bodies of a Motive CSV export (quaternion rotation type), by name.
+
+    Raises
+    ------
+    RecordingError
+        One line naming the file, row and what is wrong.
+    """
+    path = Path(path)
+    if up_axis not in ("y", "z"):
+        raise ValueError(f"up_axis must be 'y' or 'z', got {up_axis!r}")
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as e:
+        raise RecordingError(f"{path}: cannot read ({e})") from None
+    for key in ("Type", "Name"):
+        if key not in {c.strip() for r in rows[:12] for c in r[:3]}:
+            raise RecordingError(f"{path}: not a Motive CSV export (no {key!r} header row)")
+    type_row = next(i for i, r in enumerate(rows[:12]) if "Type" in [c.strip() for c in r[:3]])
+    name_row = next(i for i, r in enumerate(rows[:12]) if "Name" in [c.strip() for c in r[:3]])
+    axis_row = next((i for i, r in enumerate(rows[:12]) if r and r[0].strip() == "Frame"), None)
+    if axis_row is None:
+        raise RecordingError(f"{path}: no 'Frame, Time' axis row in the header")
+    cat_row = axis_row - 1
+    types, names, cats, axes = rows[type_row], rows[name_row], rows[cat_row], rows[axis_row]
+    data = rows[axis_row + 1 :]
+    width = len(axes)
+    table = np.full((len(data), width), np.nan)
+    for r, row in enumerate(data):
+        for c in range(min(width, len(row))):
+            cell = row[c].strip()
+            if cell:
+                try:
+                    table[r, c] = float(cell)
+                except ValueError:
+                    raise RecordingError(
+                        f"{path}: row {axis_row + r + 2}, column {c + 1}: not a number ({cell!r})"
+                    ) from None
+    t = table[:, 1]
+    bodies: dict[str, dict[str, int]] = {}
+    for c in range(2, width):
+        if c >= len(types) or types[c].strip() != "Rigid Body":
+            continue
+        key = f"{cats[c].strip()}_{axes[c].strip()}"
+        bodies.setdefault(names[c].strip(), {})[key] = c
+    out = {}
+    conv = _Y_UP if up_axis == "y" else np.eye(3)
+    for name, cols in bodies.items():
+        need = [f"Rotation_{a}" for a in "XYZW"] + [f"Position_{a}" for a in "XYZ"]
+        if not all(k in cols for k in need):
+            raise RecordingError(
+                f"{path}: rigid body {name!r} lacks quaternion rotation or position columns "
+                "(export with Rotation Type: Quaternion)"
+            )
+        q_xyzw = table[:, [cols[f"Rotation_{a}"] for a in "XYZW"]]
+        p = table[:, [cols[f"Position_{a}"] for a in "XYZ"]] @ conv.T
+        ok = np.isfinite(q_xyzw).all(axis=1) & np.isfinite(p).all(axis=1)
+        quat = np.full((len(t), 4), np.nan)
+        if ok.any():
+            R = conv @ Rotation.from_quat(q_xyzw[ok]).as_matrix() @ conv.T
+            quat[ok] = Rotation.from_matrix(R).as_quat(canonical=True, scalar_first=True)
+        p[~ok] = np.nan
+        out[name] = RigidBody(name, t, p, quat)
+    return out
+
+
+def _resample(body: RigidBody, t: Array) -> tuple[Array, Array]:
+    """Position (linear) and orientation (slerp) at times t; NaN outside the track, next to an
+    occlusion, or where the track has no valid frame on either side."""
+    ok = np.isfinite(body.quat_wxyz).all(axis=1)
+    p = np.full((len(t), 3), np.nan)
+    q = np.full((len(t), 4), np.nan)
+    if ok.sum() < 2:
+        return p, q
+    tv = body.t[ok]
+    inside = (t >= tv[0]) & (t <= tv[-1])
+    # only between two valid samples that were neighbours in the original track (no bridging
+    # over an occlusion)
+    idx = np.searchsorted(body.t, t, side="right") - 1
+    idx = np.clip(idx, 0, len(body.t) - 2)
+    both = ok[idx] & ok[idx + 1]
+    use = inside & both
+    for a in range(3):
+        p[use, a] = np.interp(t[use], tv, body.p[ok, a])
+    rots = Rotation.from_quat(body.quat_wxyz[ok], scalar_first=True)
+    q[use] = Slerp(tv, rots)(t[use]).as_quat(canonical=True, scalar_first=True)
+    return p, q
+
+
+def mocap_columns(
+    recording: Recording,
+    bodies: dict[str, RigidBody],
+    names: dict[str, str],
+    time_offset: float = 0.0,
+) -> pd.DataFrame:
+    """``mc_{body}_*`` columns on the recording's time grid.
+
+    Parameters
+    ----------
+    recording : Recording
+    bodies : dict
+        From :func:`read_motive_csv`.
+    names : dict
+        Project body (``base``, ``seg1``..) -> Motive rigid body name.
+    time_offset : float
+        Motive time of the recording's ``t = 0``, s.
+    """
+    cols: dict[str, Array] = {}
+    for body, motive_name in names.items():
+        if motive_name not in bodies:
+            raise RecordingError(
+                f"no rigid body {motive_name!r} in the export (has {', '.join(bodies)})"
+            )
+        p, q = _resample(bodies[motive_name], recording.t + time_offset)
+        for a, col in zip("xyz", p.T, strict=True):
+            cols[f"mc_{body}_{a}"] = col
+        for a, col in zip("wxyz", q.T, strict=True):
+            cols[f"mc_{body}_q{a}"] = col
+    return pd.DataFrame(cols)
+
+
+def estimate_time_offset(
+    recording: Recording, body: RigidBody, imu: int, max_offset: float = 5.0
+) -> float:
+    """Motive time of the recording's ``t = 0``, from angular speeds.
+
+    The angular speed of an IMU's reported orientation and of the rigid body carrying it agree up
+    to noise whatever the frames; the offset maximising their correlation (grid of the
+    recording's frame interval over +/- ``max_offset``, then a parabola through the best three)
+    is returned.
+    """
+    R_imu = recording.R_imu()[:, imu - 1]
+    dt = float(np.median(np.diff(recording.t)))
+    w_imu = _angular_speed(R_imu, dt)
+    scores = []
+    offsets = np.arange(-max_offset, max_offset + dt / 2, dt)
+    for off in offsets:
+        _, q = _resample(body, recording.t + off)
+        R_mc = np.full((len(q), 3, 3), np.nan)
+        okq = np.isfinite(q).all(axis=1)
+        R_mc[okq] = quat_wxyz_to_matrix(q[okq])
+        w_mc = _angular_speed(R_mc, dt)
+        ok = np.isfinite(w_mc) & np.isfinite(w_imu)
+        if ok.sum() < 10:
+            scores.append(-np.inf)
+            continue
+        a, b = w_imu[ok] - w_imu[ok].mean(), w_mc[ok] - w_mc[ok].mean()
+        scores.append(float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-300)))
+    scores = np.array(scores)
+    k = int(np.argmax(scores))
+    if 0 < k < len(scores) - 1 and np.all(np.isfinite(scores[k - 1 : k + 2])):
+        s0, s1, s2 = scores[k - 1 : k + 2]
+        denom = s0 - 2 * s1 + s2
+        if denom < 0:
+            return float(offsets[k] + 0.5 * dt * (s0 - s2) / denom)
+    return float(offsets[k])
+
+
+def _angular_speed(R: Array, dt: float) -> Array:
+    """|Log(R_k^T R_k+1)| / dt, rad/s, shape (frames - 1,); NaN where either is missing."""
+    out = np.full(len(R) - 1, np.nan)
+    ok = np.isfinite(R).all(axis=(1, 2))
+    both = ok[:-1] & ok[1:]
+    if both.any():
+        rel = np.swapaxes(R[:-1][both], 1, 2) @ R[1:][both]
+        out[both] = np.linalg.norm(log_so3(rel), axis=1) / dt
+    return out
