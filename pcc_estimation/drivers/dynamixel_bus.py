@@ -1,0 +1,201 @@
+"""An emulated Dynamixel Protocol 2.0 bus of XM430-W210-T motors on a pseudo-terminal.
+
+It implements the packet format (header ``FF FF FD 00``, ID, length, instruction, parameters with
+byte stuffing, CRC-16 poly 0x8005), PING, READ, WRITE, SYNC READ and SYNC WRITE, status packets
+with error bytes (access error when the operating mode is written with torque on, data range
+for bad addresses, CRC error), and motors whose present position moves toward the goal at the
+profile velocity while torque is on. ``silent`` IDs never answer (a motor that is off or
+unplugged).
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import struct
+import threading
+import time
+
+from .emulators import PtyDevice
+
+__all__ = ["dxl_crc", "EmulatedDynamixelBus", "XM430"]
+
+HEADER = b"\xff\xff\xfd\x00"
+INST_PING, INST_READ, INST_WRITE, INST_STATUS = 0x01, 0x02, 0x03, 0x55
+INST_SYNC_READ, INST_SYNC_WRITE = 0x82, 0x83
+ERR_INSTRUCTION, ERR_CRC, ERR_DATA_RANGE, ERR_ACCESS = 0x02, 0x03, 0x04, 0x07
+
+
+class XM430:
+    """Control-table addresses of the XM430 (e-Manual), and its model number."""
+
+    MODEL = 1030
+    MODEL_NUMBER = 0  # 2 bytes
+    OPERATING_MODE = 11  # 1 byte: 3 position, 4 extended position
+    TORQUE_ENABLE = 64  # 1 byte
+    PROFILE_ACCELERATION = 108  # 4 bytes
+    PROFILE_VELOCITY = 112  # 4 bytes, 0.229 rpm per unit
+    GOAL_POSITION = 116  # 4 bytes, signed ticks (4096 per turn)
+    PRESENT_POSITION = 132  # 4 bytes, signed ticks
+    TABLE_SIZE = 147
+
+
+def _crc_table() -> list[int]:
+    table = []
+    for b in range(256):
+        crc = b << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x8005) if crc & 0x8000 else (crc << 1)
+        table.append(crc & 0xFFFF)
+    return table
+
+
+_TABLE = _crc_table()
+
+
+def dxl_crc(data: bytes) -> int:
+    """Dynamixel Protocol 2.0 CRC-16 (poly 0x8005, init 0, not reflected)."""
+    crc = 0
+    for b in data:
+        crc = ((crc << 8) & 0xFFFF) ^ _TABLE[((crc >> 8) ^ b) & 0xFF]
+    return crc
+
+
+def _stuff(params: bytes) -> bytes:
+    return params.replace(b"\xff\xff\xfd", b"\xff\xff\xfd\xfd")
+
+
+def _unstuff(params: bytes) -> bytes:
+    return params.replace(b"\xff\xff\xfd\xfd", b"\xff\xff\xfd")
+
+
+class _Motor:
+    def __init__(self) -> None:
+        self.table = bytearray(XM430.TABLE_SIZE)
+        struct.pack_into("<H", self.table, XM430.MODEL_NUMBER, XM430.MODEL)
+        self.table[XM430.OPERATING_MODE] = 3
+        self._pos = 0.0
+        self._t = time.monotonic()
+
+    def _advance(self) -> None:
+        now = time.monotonic()
+        dt, self._t = now - self._t, now
+        if not self.table[XM430.TORQUE_ENABLE]:
+            return
+        goal = struct.unpack_from("<i", self.table, XM430.GOAL_POSITION)[0]
+        vel = struct.unpack_from("<I", self.table, XM430.PROFILE_VELOCITY)[0]
+        step = abs(goal - self._pos) if vel == 0 else vel * 0.229 / 60.0 * 4096.0 * dt
+        self._pos += max(-step, min(step, goal - self._pos))
+        struct.pack_into("<i", self.table, XM430.PRESENT_POSITION, int(round(self._pos)))
+
+    def read(self, addr: int, length: int) -> bytes:
+        self._advance()
+        return bytes(self.table[addr : addr + length])
+
+    def write(self, addr: int, data: bytes) -> int:
+        self._advance()
+        if addr + len(data) > XM430.TABLE_SIZE or addr < 0:
+            return ERR_DATA_RANGE
+        if addr <= XM430.OPERATING_MODE < addr + len(data) and self.table[XM430.TORQUE_ENABLE]:
+            return ERR_ACCESS  # EEPROM area is locked while torque is on
+        self.table[addr : addr + len(data)] = data
+        return 0
+
+
+class EmulatedDynamixelBus(PtyDevice):
+    """Motors with the given IDs behind a pty; serve requests in a background thread."""
+
+    def __init__(self, ids: list[int], silent: tuple[int, ...] = ()) -> None:
+        super().__init__()
+        self.motors = {i: _Motor() for i in ids}
+        self.silent = set(silent)
+        self.packets: list[tuple[int, int]] = []  # (id, instruction) of every request seen
+        self._buf = bytearray()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def position(self, motor_id: int) -> int:
+        """Present position of a motor, ticks."""
+        return struct.unpack("<i", self.motors[motor_id].read(XM430.PRESENT_POSITION, 4))[0]
+
+    def torque(self, motor_id: int) -> bool:
+        """Torque enable of a motor."""
+        return bool(self.motors[motor_id].read(XM430.TORQUE_ENABLE, 1)[0])
+
+    def stop(self) -> None:
+        """Stop serving and close the bus."""
+        self._stop.set()
+        self._thread.join(2.0)
+        self.disconnect()
+
+    def _status(self, motor_id: int, error: int, params: bytes = b"") -> None:
+        body = bytes([motor_id]) + struct.pack("<H", len(_stuff(params)) + 4)
+        pkt = HEADER + body + bytes([INST_STATUS, error]) + _stuff(params)
+        self.write(pkt + struct.pack("<H", dxl_crc(pkt)))
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([self._master], [], [], 0.02)
+                if ready:
+                    self._buf += os.read(self._master, 4096)
+            except OSError:
+                return
+            while self._handle_one():
+                pass
+
+    def _handle_one(self) -> bool:
+        buf = self._buf
+        start = buf.find(HEADER)
+        if start < 0:
+            del buf[: max(0, len(buf) - 3)]
+            return False
+        del buf[:start]
+        if len(buf) < 7:
+            return False
+        motor_id = buf[4]
+        length = struct.unpack_from("<H", buf, 5)[0]
+        total = 7 + length
+        if len(buf) < total:
+            return False
+        pkt = bytes(buf[:total])
+        del buf[:total]
+        inst = pkt[7]
+        self.packets.append((motor_id, inst))
+        crc = struct.unpack_from("<H", pkt, total - 2)[0]
+        params = _unstuff(pkt[8 : total - 2])
+        if dxl_crc(pkt[:-2]) != crc:
+            if motor_id in self.motors and motor_id not in self.silent:
+                self._status(motor_id, ERR_CRC)
+            return True
+        if inst == INST_SYNC_WRITE:
+            addr, size = struct.unpack_from("<HH", params, 0)
+            for k in range(4, len(params), 1 + size):
+                mid = params[k]
+                if mid in self.motors and mid not in self.silent:
+                    self.motors[mid].write(addr, params[k + 1 : k + 1 + size])
+            return True
+        if inst == INST_SYNC_READ:
+            addr, size = struct.unpack_from("<HH", params, 0)
+            for mid in params[4:]:
+                if mid in self.motors and mid not in self.silent:
+                    self._status(mid, 0, self.motors[mid].read(addr, size))
+            return True
+        if motor_id not in self.motors or motor_id in self.silent:
+            return True
+        motor = self.motors[motor_id]
+        if inst == INST_PING:
+            self._status(motor_id, 0, struct.pack("<HB", XM430.MODEL, 52))
+        elif inst == INST_READ:
+            addr, size = struct.unpack_from("<HH", params, 0)
+            if addr + size > XM430.TABLE_SIZE:
+                self._status(motor_id, ERR_DATA_RANGE)
+            else:
+                self._status(motor_id, 0, motor.read(addr, size))
+        elif inst == INST_WRITE:
+            addr = struct.unpack_from("<H", params, 0)[0]
+            self._status(motor_id, motor.write(addr, params[2:]))
+        else:
+            self._status(motor_id, ERR_INSTRUCTION)
+        return True
