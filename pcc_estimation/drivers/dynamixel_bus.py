@@ -16,6 +16,7 @@ import struct
 import threading
 import time
 
+from .crc import crc16
 from .emulators import PtyDevice
 
 __all__ = ["dxl_crc", "EmulatedDynamixelBus", "XM430"]
@@ -40,25 +41,9 @@ class XM430:
     TABLE_SIZE = 147
 
 
-def _crc_table() -> list[int]:
-    table = []
-    for b in range(256):
-        crc = b << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x8005) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return table
-
-
-_TABLE = _crc_table()
-
-
 def dxl_crc(data: bytes) -> int:
     """Dynamixel Protocol 2.0 CRC-16 (poly 0x8005, init 0, not reflected)."""
-    crc = 0
-    for b in data:
-        crc = ((crc << 8) & 0xFFFF) ^ _TABLE[((crc >> 8) ^ b) & 0xFF]
-    return crc
+    return crc16(data, 0x8005, 0)
 
 
 def _stuff(params: bytes) -> bytes:

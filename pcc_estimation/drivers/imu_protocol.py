@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from .crc import crc16 as _crc16
+
 __all__ = [
     "SYNC",
     "QUAT_SCALE",
@@ -35,26 +37,10 @@ _FUSED_BLOCK = 9
 _RAW_BLOCK = 27
 
 
-def _crc_table() -> list[int]:
-    table = []
-    for b in range(256):
-        crc = b << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return table
-
-
-_CRC_TABLE = _crc_table()
-
-
 def crc16_ccitt(data: bytes, crc: int = 0xFFFF) -> int:
     """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF), as the firmware computes it (bitwise
     there, by table here: the same function)."""
-    table = _CRC_TABLE
-    for byte in data:
-        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
-    return crc
+    return _crc16(data, 0x1021, crc)
 
 
 def frame_length(n: int, raw: bool) -> int:
