@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 __all__ = ["crc16"]
 
 
-@lru_cache(maxsize=None)
+@cache
 def _table(poly: int) -> tuple[int, ...]:
     table = []
     for b in range(256):
