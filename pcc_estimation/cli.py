@@ -286,53 +286,101 @@ def cmd_live(args: argparse.Namespace) -> int:
 
     est = _estimator(args.estimator, _parse_kv(args.param))
     report = None if args.quiet else print
-    if args.sim:
-        from dataclasses import replace
+    motors = bus = board = view = None
+    try:
+        if args.sim:
+            from dataclasses import replace
 
-        from .drivers.emulators import EmulatedImuBoard
-        from .simulate import SCENARIOS, simulate_recording
+            from .drivers.emulators import EmulatedImuBoard
+            from .simulate import SCENARIOS, simulate_recording
 
-        # the emulated board sends orientations only (the tendon encoders are the motor driver's)
-        sc = replace(
-            SCENARIOS[args.scenario], duration=args.duration + 1.0, raw=False, tendons=False
-        )
-        if args.rate:
-            sc = replace(sc, rate_hz=args.rate)
-        rec = simulate_recording(sc)
-        board = EmulatedImuBoard(rec.quat_wxyz, rate_hz=sc.rate_hz)
-        print(f"simulated robot {sc.name!r} behind an emulated IMU board on {board.port}")
-        with ImuStream(board.port, n_imus=rec.n, stall_timeout=2.0) as stream:
-            board.start()
-            stats = run_live(
-                stream,
-                est,
+            # tendon lengths come from the motor driver (--sim-motors), not the simulator
+            sc = replace(
+                SCENARIOS[args.scenario],
+                duration=args.duration + 1.0,
+                raw=args.raw,
+                tendons=False,
+            )
+            if args.rate:
+                sc = replace(sc, rate_hz=args.rate)
+            rec = simulate_recording(sc)
+            raw = None
+            if args.raw:
+                raw = tuple(
+                    rec.frames[[f"imu{i}_{s}{a}" for i in range(1, rec.n + 1) for a in "xyz"]]
+                    .to_numpy()
+                    .reshape(len(rec), rec.n, 3)
+                    for s in "gam"
+                )
+            board = EmulatedImuBoard(rec.quat_wxyz, rate_hz=sc.rate_hz, raw=raw)
+            print(f"simulated robot {sc.name!r} behind an emulated IMU board on {board.port}")
+            if args.sim_motors:
+                from .drivers.dynamixel_bus import EmulatedDynamixelBus
+                from .drivers.motors import TendonMotors
+
+                ids = list(range(1, 3 * rec.n + 1))
+                bus = EmulatedDynamixelBus(ids)
+                motors = TendonMotors(bus.port, ids, spool_radius=args.spool_radius)
+                print(f"emulated tendon motors {ids} on {bus.port}")
+            port, robot, rate, cal_s, name = (
+                board.port,
                 rec.robot,
                 sc.rate_hz,
-                args.duration,
-                args.record,
-                calibration_s=sc.straight_until,
-                report=report,
-                name="live-sim",
+                sc.straight_until,
+                "live-sim",
             )
-        board.stop()
-    else:
-        if not args.imu_port or not args.meta:
-            raise CliError("pcc live needs --sim, or --imu-port PORT with --meta META.json")
-        from .recording import read_meta
+        else:
+            if not args.imu_port or not args.meta:
+                raise CliError("pcc live needs --sim, or --imu-port PORT with --meta META.json")
+            from .recording import read_meta
 
-        meta = read_meta(args.meta)
-        with ImuStream(args.imu_port, args.baud, n_imus=meta.robot.n) as stream:
+            meta = read_meta(args.meta)
+            if args.motor_port:
+                from .drivers.motors import TendonMotors
+
+                if not args.motor_ids:
+                    raise CliError("--motor-port needs --motor-ids ID,ID,...")
+                ids = [int(x) for x in args.motor_ids.split(",")]
+                motors = TendonMotors(args.motor_port, ids, spool_radius=args.spool_radius)
+            port, robot, rate, cal_s, name = (
+                args.imu_port,
+                meta.robot,
+                meta.rate_hz,
+                args.calibration,
+                meta.name,
+            )
+        if args.view or args.view_png:
+            from .viewer import ShapeView
+
+            view = ShapeView(robot.lengths, robot.R_W_0, png=args.view_png)
+        with ImuStream(port, args.baud, n_imus=robot.n, stall_timeout=2.0) as stream:
+            if args.raw and not args.sim:
+                stream.send(b"r")  # firmware command: AMG (raw) mode
+            if board is not None:
+                board.start()
             stats = run_live(
                 stream,
                 est,
-                meta.robot,
-                meta.rate_hz,
+                robot,
+                rate,
                 args.duration,
                 args.record,
-                calibration_s=args.calibration,
+                calibration_s=cal_s,
                 report=report,
-                name=meta.name,
+                name=name,
+                raw=args.raw,
+                motors=motors,
+                view=view,
             )
+    finally:
+        if view is not None:
+            view.close()
+        if board is not None:
+            board.stop()
+        if motors is not None:
+            motors.close()
+        if bus is not None:
+            bus.stop()
     print(stats.summary())
     if args.record:
         print(f"recording and estimates.csv in {args.record}")
@@ -510,6 +558,21 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=2.0,
         help="straight calibration window at the start, s (hardware)",
+    )
+    lv.add_argument(
+        "--raw", action="store_true", help="raw IMU mode (AMG): Mahony filter on the host"
+    )
+    lv.add_argument("--motor-port", help="serial port of the Dynamixel tendon motors")
+    lv.add_argument("--motor-ids", help="comma-separated motor IDs, in tendon order")
+    lv.add_argument("--spool-radius", type=float, default=0.01, help="motor spool radius, m")
+    lv.add_argument("--view", action="store_true", help="live 3D view of the shape (a window)")
+    lv.add_argument(
+        "--view-png", metavar="FILE", help="the live view drawn off-screen into FILE (headless)"
+    )
+    lv.add_argument(
+        "--sim-motors",
+        action="store_true",
+        help="with --sim: record tendon lengths from emulated Dynamixel motors",
     )
     lv.add_argument("--duration", type=float, default=10.0, help="seconds to run")
     lv.add_argument("--estimator", default="closed-form", choices=est_names)

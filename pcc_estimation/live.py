@@ -15,6 +15,8 @@ interval when its estimate is ready, or several frames read at once).
 from __future__ import annotations
 
 import math
+import queue
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,9 +27,13 @@ import numpy as np
 from .calibration import calibrate_window
 from .drivers.imu import ImuStream
 from .drivers.imu_protocol import ImuFrame
+from .drivers.motors import TendonMotors
 from .estimators.base import Estimate, Estimator, Frame
+from .kinematics import matrix_to_quat_wxyz
+from .mahony import MahonyFilter
 from .recorder import Recorder
 from .recording import CalibrationSpec, Meta, RobotSpec, imu_columns
+from .viewer import ShapeView
 
 __all__ = ["LiveStats", "run_live"]
 
@@ -63,6 +69,9 @@ def run_live(
     report: Callable[[str], None] | None = print,
     report_every: float = 1.0,
     name: str = "live",
+    raw: bool = False,
+    motors: TendonMotors | None = None,
+    view: ShapeView | None = None,
 ) -> LiveStats:
     """Run the live loop for ``duration`` seconds of stream time.
 
@@ -81,15 +90,32 @@ def run_live(
     calibration_s : float
         Length of the straight calibration window, s.
     report : callable, optional
-        Receives one status line every ``report_every`` s (None: silent).
+        Receives one status line every ``report_every`` s (None: silent), from a thread of its
+        own through a one-slot queue: a slow consumer loses status lines, never frames.
+    raw : bool
+        The board sends raw gyro/accelerometer/magnetometer (AMG mode): a Mahony filter per IMU
+        turns them into the orientations that are recorded and estimated; the raw signals are
+        recorded too.
+    motors : TendonMotors, optional
+        Present tendon lengths are read every frame and recorded as ``tendon{j}_length``.
+    view : ShapeView, optional
+        Offered every estimate (never waits for it).
 
     Returns
     -------
     LiveStats
     """
     n = robot.n
-    columns = ["t", *[c for i in range(1, n + 1) for c in imu_columns(i)], "host_t", "mcu_seq"]
+    columns = ["t", *[c for i in range(1, n + 1) for c in imu_columns(i)]]
+    if raw:
+        columns += [f"imu{i}_{s}{a}" for i in range(1, n + 1) for s in "gam" for a in "xyz"]
+    if motors is not None:
+        columns += [f"tendon{j}_length" for j in range(1, len(motors.ids) + 1)]
+    columns += ["host_t", "mcu_seq"]
+    filters = [MahonyFilter() for _ in range(n)] if raw else []
+    last_t = 0.0
     stats = LiveStats()
+    status = _Reporter(report) if report is not None else None
     pending: list[tuple[Frame, ImuFrame]] = []
     recorder: Recorder | None = None
     est_file = None
@@ -120,11 +146,31 @@ def run_live(
                 t = (f.t_us + wraps * 2**32 - t_first) * 1e-6
                 if t > duration:
                     return stats
-                frame = Frame(t, f.quat_wxyz)
+                quat = f.quat_wxyz
+                if raw:
+                    if f.gyro is None:
+                        raise ValueError(f"{stream.port}: raw mode expected, the board sends fused")
+                    dt = t - last_t if filters[0].R is not None else 0.0
+                    R = [
+                        flt.update(dt, f.gyro[i], f.accel[i], f.mag[i])
+                        for i, flt in enumerate(filters)
+                    ]
+                    quat = matrix_to_quat_wxyz(np.array(R))
+                last_t = t
+                frame = Frame(t, quat)
                 if recorder is not None:
                     row = {"t": t, "host_t": f.host_time, "mcu_seq": float(f.seq)}
                     for i in range(n):
-                        row |= dict(zip(imu_columns(i + 1), f.quat_wxyz[i].tolist(), strict=True))
+                        row |= dict(zip(imu_columns(i + 1), quat[i].tolist(), strict=True))
+                        if raw:
+                            for s, v in zip("gam", (f.gyro, f.accel, f.mag), strict=True):
+                                row |= {
+                                    f"imu{i + 1}_{s}{a}": float(v[i, j])
+                                    for j, a in enumerate("xyz")
+                                }
+                    if motors is not None:
+                        for j, length in enumerate(motors.read_lengths().tolist(), start=1):
+                            row[f"tendon{j}_length"] = length
                     recorder.write(row)
                 if not calibrated:
                     pending.append((frame, f))
@@ -138,11 +184,11 @@ def run_live(
                     todo, pending = pending, []
                 else:
                     todo = [(frame, f)]
-                for fr, raw in todo:
+                for fr, received in todo:
                     est = estimator.step(fr)
-                    lat = time.monotonic() - raw.host_time
+                    lat = time.monotonic() - received.host_time
                     stats.frames += 1
-                    if raw is f:
+                    if received is f:
                         stats.latencies_s.append(lat)
                         if lat > period:
                             stats.behind += 1
@@ -152,14 +198,49 @@ def run_live(
                             est_file.write(",".join(row) + "\n")
                             header_written = True
                         est_file.write(",".join(_cell(v) for v in row.values()) + "\n")
-                    if report is not None and time.monotonic() - last_report > report_every:
+                    if view is not None:
+                        view.offer(est.t, est.q)
+                    if status is not None and time.monotonic() - last_report > report_every:
                         last_report = time.monotonic()
-                        report(_status(est, stats))
+                        status.offer(_status(est, stats))
     finally:
+        if status is not None:
+            status.close()
         if recorder is not None:
             recorder.close()
         if est_file is not None:
             est_file.close()
+
+
+class _Reporter:
+    """Hands status lines to ``fn`` in a thread of its own, through a one-slot queue: when the
+    consumer is slow, new lines replace the waiting one and the loop never waits."""
+
+    def __init__(self, fn: Callable[[str], None]) -> None:
+        self._fn = fn
+        self._q: queue.Queue[str | None] = queue.Queue(maxsize=1)
+        self.dropped = 0
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def offer(self, line: str) -> None:
+        try:
+            self._q.put_nowait(line)
+        except queue.Full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        while (line := self._q.get()) is not None:
+            self._fn(line)
+
+    def close(self) -> None:
+        while True:
+            try:
+                self._q.put(None, timeout=0.5)
+                break
+            except queue.Full:  # consumer stuck on a line: give up waiting, it is a daemon
+                return
+        self._thread.join(2.0)
 
 
 def _cell(v: float) -> str:

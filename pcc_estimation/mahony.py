@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from .kinematics import E_Z, exp_so3, project_to_so3
 
-__all__ = ["MahonyParams", "mahony"]
+__all__ = ["MahonyParams", "MahonyFilter", "mahony"]
 
 Array = NDArray[np.float64]
 
@@ -44,6 +44,52 @@ def _initial(acc: Array, mag: Array) -> Array:
     return np.column_stack([x, y, z]).T  # rows: world axes in the body frame -> R_W_imu
 
 
+class MahonyFilter:
+    """The filter's state for one IMU, updated frame by frame (the live path).
+
+    Parameters
+    ----------
+    params : MahonyParams, optional
+    R0 : ndarray, shape (3, 3), optional
+        Initial orientation (default: from the first accelerometer and magnetometer reading).
+    """
+
+    def __init__(self, params: MahonyParams | None = None, R0: Array | None = None) -> None:
+        self.params = params or MahonyParams()
+        self.R = None if R0 is None else np.asarray(R0, dtype=float)
+        self.bias = np.zeros(3)
+        self._k = 0
+
+    def update(self, dt: float, gyro: Array, accel: Array, mag: Array) -> Array:
+        """One frame: rad/s, m/s^2, uT in the sensor frame; returns ``R_W_imu`` (3, 3)."""
+        p = self.params
+        gyro, a, m = (np.asarray(v, dtype=float) for v in (gyro, accel, mag))
+        if self.R is None:
+            self.R = _initial(a, np.nan_to_num(m))
+        R = self.R
+        omega_mes = np.zeros(3)
+        na = np.linalg.norm(a)
+        if np.isfinite(na) and abs(na - 9.81) < p.accel_tolerance * 9.81:
+            # measured vs estimated "up" in the body frame
+            omega_mes += p.k_acc * np.cross(a / na, R.T @ E_Z)
+        nm = np.linalg.norm(m) if np.all(np.isfinite(m)) else 0.0
+        if nm > p.min_field_ut:
+            # Heading only (the field's inclination must not tilt the estimate): the measured
+            # field in the estimated world should point north (+x); turn about the vertical by
+            # minus its azimuth.
+            m_w = R @ (m / nm)
+            if np.hypot(m_w[0], m_w[1]) > 1e-6:
+                yaw_err = np.arctan2(-m_w[1], m_w[0])
+                omega_mes += p.k_mag * yaw_err * (R.T @ E_Z)
+        self.bias -= p.k_i * omega_mes * dt
+        R = R @ exp_so3((gyro - self.bias + omega_mes) * dt)
+        self._k += 1
+        if self._k % 100 == 0:
+            R = project_to_so3(R)
+        self.R = R
+        return R
+
+
 def mahony(
     t: Array,
     gyro: Array,
@@ -52,7 +98,7 @@ def mahony(
     params: MahonyParams | None = None,
     R0: Array | None = None,
 ) -> Array:
-    """Run the filter over one IMU's raw signals.
+    """Run the filter over one IMU's raw signals (a :class:`MahonyFilter`, frame by frame).
 
     Parameters
     ----------
@@ -66,41 +112,15 @@ def mahony(
         Magnetic field in the sensor frame, uT (zeros or NaN where lost).
     params : MahonyParams, optional
     R0 : ndarray, shape (3, 3), optional
-        Initial orientation (default: from the first accelerometer and magnetometer reading).
 
     Returns
     -------
     ndarray, shape (frames, 3, 3)
         ``R_W_imu`` per frame.
     """
-    p = params or MahonyParams()
     t = np.asarray(t, dtype=float)
-    gyro, accel, mag = (np.asarray(a, dtype=float) for a in (gyro, accel, mag))
+    f = MahonyFilter(params, R0)
     out = np.empty((len(t), 3, 3))
-    R = _initial(accel[0], np.nan_to_num(mag[0])) if R0 is None else np.asarray(R0, float)
-    bias = np.zeros(3)
     for k in range(len(t)):
-        dt = t[k] - t[k - 1] if k else 0.0
-        omega_mes = np.zeros(3)
-        a = accel[k]
-        na = np.linalg.norm(a)
-        if np.isfinite(na) and abs(na - 9.81) < p.accel_tolerance * 9.81:
-            # measured vs estimated "up" in the body frame
-            omega_mes += p.k_acc * np.cross(a / na, R.T @ E_Z)
-        m = mag[k]
-        nm = np.linalg.norm(m) if np.all(np.isfinite(m)) else 0.0
-        if nm > p.min_field_ut:
-            # heading only: compare the horizontal field direction (north) in the body frame
-            # Heading only (the field's inclination must not tilt the estimate): the measured
-            # field in the estimated world should point north (+x); turn about the vertical by
-            # minus its azimuth.
-            m_w = R @ (m / nm)
-            if np.hypot(m_w[0], m_w[1]) > 1e-6:
-                yaw_err = np.arctan2(-m_w[1], m_w[0])
-                omega_mes += p.k_mag * yaw_err * (R.T @ E_Z)
-        bias -= p.k_i * omega_mes * dt
-        R = R @ exp_so3((gyro[k] - bias + omega_mes) * dt)
-        if k % 100 == 0:
-            R = project_to_so3(R)
-        out[k] = R
+        out[k] = f.update(t[k] - t[k - 1] if k else 0.0, gyro[k], accel[k], mag[k])
     return out

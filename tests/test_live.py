@@ -27,3 +27,38 @@ def test_live_sim_equals_reprocess(tmp_path, capsys, name):
 def test_live_needs_a_source(capsys):
     assert main(["live", "--duration", "1"]) == 2
     assert "needs --sim, or --imu-port" in capsys.readouterr().err
+
+
+def test_live_sim_raw_mode_and_motors(tmp_path, capsys):
+    """Raw (AMG) frames through the host Mahony filter, tendon lengths from emulated motors."""
+    from pcc_estimation.recording import read_recording
+
+    rec_dir = tmp_path / "rec"
+    argv = [
+        "live",
+        "--sim",
+        "--raw",
+        "--sim-motors",
+        "--duration",
+        "6",
+        "--estimator",
+        "closed-form",
+        "--record",
+        str(rec_dir),
+        "--quiet",
+    ]
+    assert main(argv) == 0
+    rec = read_recording(rec_dir)
+    assert rec.has("imu1_gx", "imu2_mz", "tendon1_length", "tendon6_length")
+    est = pd.read_csv(rec_dir / "estimates.csv")
+    assert est["seg1_dx"].notna().all() and len(est) == len(rec)
+    out = tmp_path / "re.csv"
+    assert main(["reprocess", str(rec_dir), "--estimator", "closed-form", "--out", str(out)]) == 0
+    np.testing.assert_allclose(pd.read_csv(out)[est.columns].to_numpy(), est.to_numpy(), atol=1e-9)
+
+
+def test_live_view_offscreen(tmp_path):
+    png = tmp_path / "shape.png"
+    argv = ["live", "--sim", "--duration", "3", "--view-png", str(png), "--quiet"]
+    assert main(argv) == 0
+    assert png.stat().st_size > 1000

@@ -73,6 +73,8 @@ class EmulatedImuBoard(PtyDevice):
     ----------
     quat_wxyz : ndarray, shape (frames, n, 4)
         Reports to send (unit quaternions; sent as int16, so 2^-14 resolution).
+    raw : tuple of three ndarrays (frames, n, 3), optional
+        Raw mode: gyro, accelerometer, magnetometer instead (quaternion fields zero).
     rate_hz : float or None
         Frame rate; None sends as fast as the pty takes them (a burst).
     faults : iterable of Fault
@@ -86,9 +88,13 @@ class EmulatedImuBoard(PtyDevice):
         rate_hz: float | None = 100.0,
         faults: Iterable[Fault] = (),
         seed: int = 0,
+        raw: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> None:
         super().__init__()
         self.quat_wxyz = np.asarray(quat_wxyz, dtype=float)
+        # raw mode (AMG): gyro (rad/s), accel (m/s^2), mag (uT), each (frames, n, 3); the chip
+        # does not fuse then, so the quaternion fields read zero, as on the real board.
+        self.raw = raw
         self.rate_hz = rate_hz
         self.faults = {f.at: f for f in faults}
         self._rng = np.random.default_rng(seed)
@@ -99,6 +105,9 @@ class EmulatedImuBoard(PtyDevice):
     def frame_bytes(self, k: int) -> bytes:
         """Frame k as the firmware encodes it (seq = k, t_us = k / rate)."""
         dt_us = int(1e6 / self.rate_hz) if self.rate_hz else 10_000
+        if self.raw is not None:
+            g, a, m = (v[k] for v in self.raw)
+            return encode_frame(k, k * dt_us, np.zeros_like(self.quat_wxyz[k]), None, g, a, m)
         q = self.quat_wxyz[k] / np.linalg.norm(self.quat_wxyz[k], axis=1, keepdims=True)
         return encode_frame(k, k * dt_us, q)
 

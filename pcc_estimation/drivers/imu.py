@@ -70,6 +70,13 @@ class ImuStream:
         """The decoder's counts: frames, CRC errors, bad headers, skipped bytes, dropped."""
         return self.decoder.stats
 
+    def send(self, data: bytes) -> None:
+        """Write a command to the board (the firmware reads one-byte commands)."""
+        try:
+            self._serial.write(data)
+        except (serial.SerialException, OSError) as e:
+            raise DeviceDisconnected(f"{self.port}: IMU device disconnected ({e})") from None
+
     def close(self) -> None:
         """Close the port (idempotent)."""
         if self._serial.is_open:
