@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 from .kinematics import quat_wxyz_to_matrix
 from .recording import Recording, RecordingError, RobotSpec
 
-__all__ = ["Calibration", "calibrate", "calibrate_window", "mean_rotation"]
+__all__ = ["Calibration", "calibrate", "calibrate_window", "mean_rotation", "orientation_sigma"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,6 +73,20 @@ class Calibration:
             Drifting orientations in W, ``R~_W_imu_i``.
         """
         return self.A @ np.asarray(R_report, dtype=float)
+
+
+def orientation_sigma(
+    calibration: Calibration, sigma_deg: float | None = None, min_deg: float = 0.1
+) -> NDArray[np.float64]:
+    """Per-IMU orientation noise per axis, rad, shape (n,).
+
+    ``sigma_deg`` if given; otherwise measured from the calibration window's scatter: its RMS
+    angle over sqrt(3) (three independent axes), at least ``min_deg``.
+    """
+    if sigma_deg is not None:
+        return np.full(calibration.n, np.radians(sigma_deg))
+    per_axis = calibration.spread_deg / np.sqrt(3.0)
+    return np.radians(np.maximum(per_axis, min_deg))
 
 
 def mean_rotation(R: ArrayLike) -> tuple[NDArray[np.float64], float]:

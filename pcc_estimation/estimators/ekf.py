@@ -20,7 +20,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from ..calibration import Calibration
+from ..calibration import Calibration, orientation_sigma
 from ..factors import imu_residual
 from .base import Estimate, Estimator
 
@@ -87,11 +87,7 @@ class EKFEstimator(Estimator):
     def _initial_state(self, calibration: Calibration) -> EKFState:
         p = self.params
         n = calibration.n
-        if p.orientation_sigma_deg is not None:
-            sig = np.full(n, math.radians(p.orientation_sigma_deg))
-        else:
-            per_axis = calibration.spread_deg / math.sqrt(3.0)
-            sig = np.radians(np.maximum(per_axis, p.min_orientation_sigma_deg))
+        sig = orientation_sigma(calibration, p.orientation_sigma_deg, p.min_orientation_sigma_deg)
         self._R_blocks = [np.eye(3) * s * s for s in sig]
         self._gate = float(chi2.ppf(p.gate_probability, 3))
         self._kf = ExtendedKalmanFilter(dim_x=3 * n, dim_z=3)

@@ -24,7 +24,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import factors as F
-from ..calibration import Calibration, calibrate
+from ..calibration import Calibration, calibrate, orientation_sigma
 from ..recording import Recording
 from .base import Estimate, Estimator, frames_of
 
@@ -60,10 +60,9 @@ class GraphParams:
 
     def orientation_sigma(self, calibration: Calibration) -> Array:
         """Per-IMU orientation noise, rad, shape (n,)."""
-        if self.orientation_sigma_deg is not None:
-            return np.full(calibration.n, math.radians(self.orientation_sigma_deg))
-        per_axis = calibration.spread_deg / math.sqrt(3.0)
-        return np.radians(np.maximum(per_axis, self.min_orientation_sigma_deg))
+        return orientation_sigma(
+            calibration, self.orientation_sigma_deg, self.min_orientation_sigma_deg
+        )
 
 
 @dataclass(frozen=True)
