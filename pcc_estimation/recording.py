@@ -579,7 +579,11 @@ def read_recording(path: str | Path, *, skip_bad: bool = False) -> Recording:
     try:
         # Read every cell as text first would be slow on long recordings; pandas infers numeric
         # columns and leaves the others as object, which _validate converts and checks.
-        raw = pd.read_csv(source, skipinitialspace=True, low_memory=False)
+        # round_trip: the exact decimal-to-double conversion (pandas' fast parser can be an ulp
+        # off, and a live run must be reproducible from its recording to the last bit).
+        raw = pd.read_csv(
+            source, skipinitialspace=True, low_memory=False, float_precision="round_trip"
+        )
     except pd.errors.ParserError as e:
         raise RecordingError(f"{csv}: malformed CSV ({str(e).strip().splitlines()[-1]})") from None
     except pd.errors.EmptyDataError:
