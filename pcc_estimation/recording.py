@@ -42,6 +42,10 @@ FORMAT = "pcc-recording/1"
 # Rate check: the median frame interval may differ from 1/rate_hz by this fraction before the
 # meta.json is called inconsistent with the CSV (live recordings jitter; a wrong rate is 2x off).
 _RATE_TOLERANCE = 0.25
+# Exact decimal-to-double parsing, so a live run is reproducible from its recording to the bit:
+# pandas 3 does it by default (and deprecates the option); pandas 2's fast parser can be an ulp
+# off.
+_EXACT_FLOATS = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 # Quaternions shorter than this are "zero" (no orientation); readers normalise all others.
 _MIN_QUAT_NORM = 1e-6
 
@@ -579,11 +583,7 @@ def read_recording(path: str | Path, *, skip_bad: bool = False) -> Recording:
     try:
         # Read every cell as text first would be slow on long recordings; pandas infers numeric
         # columns and leaves the others as object, which _validate converts and checks.
-        # round_trip: the exact decimal-to-double conversion (pandas' fast parser can be an ulp
-        # off, and a live run must be reproducible from its recording to the last bit).
-        raw = pd.read_csv(
-            source, skipinitialspace=True, low_memory=False, float_precision="round_trip"
-        )
+        raw = pd.read_csv(source, skipinitialspace=True, low_memory=False, **_EXACT_FLOATS)
     except pd.errors.ParserError as e:
         raise RecordingError(f"{csv}: malformed CSV ({str(e).strip().splitlines()[-1]})") from None
     except pd.errors.EmptyDataError:
