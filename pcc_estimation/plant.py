@@ -1,0 +1,141 @@
+"""A simulated tendon-driven PCC robot for shape control, and the closed loop around it.
+
+The plant is quasi-static: its configuration follows the configuration the commanded tendon
+lengths ask for through a first-order lag, plus external disturbances (a tip load that adds
+bending from a given time on, a push that displaces it for a while). Its IMUs report
+``H_i^T Exp(theta_i e_z) R_W_imu_i Exp(n)`` as in the simulator, with a drift ramp, a jump and
+noise, so any estimator can close the loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .calibration import calibrate_window
+from .control import ControllerParams, TendonMap, control_step
+from .estimators.base import Estimator, Frame
+from .kinematics import drift_rotation, exp_so3, imu_orientations, matrix_to_quat_wxyz
+from .recording import RobotSpec
+
+__all__ = ["PlantParams", "ClosedLoopResult", "run_closed_loop"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Plant dynamics, disturbances and IMU errors."""
+
+    tau: float = 0.3  # first-order lag of q behind the commanded configuration, s
+    load_q: tuple[float, ...] = ()  # bending a tip load adds, flat (dx1, dy1, ...), rad
+    load_from: float = math.inf  # the load hangs from this time on, s
+    push_q: tuple[float, ...] = ()  # displacement of a push, flat, rad
+    push_at: float = math.inf  # s
+    push_duration: float = 1.0  # s
+    drift_rate_deg_per_min: float = 1.0  # each IMU's ramp (alternating sign)
+    jump_deg: float = 0.0  # a drift jump on the last IMU at jump_at
+    jump_at: float = math.inf  # s
+    noise_deg: float = 0.3  # orientation noise per axis, deg
+    seed: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoopResult:
+    """Trajectories of a run (frames, ...)."""
+
+    t: Array  # (F,), s
+    q_true: Array  # (F, n, 2), rad
+    q_hat: Array  # (F, n, 2), rad (what the controller used)
+    q_target: Array  # (F, n, 2), rad
+    l_cmd: Array  # (F, m), m
+
+    def bending_error_deg(self) -> Array:
+        """``|q_true - q_target|`` per frame and segment, deg: the angle between the bending the
+        robot has and the one asked for (direction included; the seed's Fig. 10 plots only the
+        magnitude ``|q|`` of planar bends, blind to a bend turned by a drifting IMU)."""
+        return np.degrees(np.linalg.norm(self.q_true - self.q_target, axis=-1))
+
+
+def run_closed_loop(
+    robot: RobotSpec,
+    targets: list[tuple[float, Array]],
+    duration: float,
+    estimator: Estimator | None,
+    rate_hz: float = 20.0,
+    plant: PlantParams | None = None,
+    controller: ControllerParams | None = None,
+    calibration_s: float = 2.0,
+) -> ClosedLoopResult:
+    """Simulate shape control: plant, IMUs, estimator (None: open loop on ``f(l)``), eq. 11.
+
+    Parameters
+    ----------
+    robot : RobotSpec
+    targets : list of (t_start, q_target (n, 2))
+        Set points from their start times on, rad.
+    duration : float
+        s (the first ``calibration_s`` s the robot is held straight for calibration).
+    estimator : Estimator or None
+    """
+    p = plant or PlantParams()
+    rng = np.random.default_rng(p.seed)
+    n = robot.n
+    tendons = TendonMap.from_robot(robot)
+    dt = 1.0 / rate_hz
+    steps = int(round(duration * rate_hz)) + 1
+    heading = drift_rotation(rng.uniform(-math.pi, math.pi, n))
+    signs = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    load = np.zeros((n, 2)) if not p.load_q else np.asarray(p.load_q, float).reshape(n, 2)
+    push = np.zeros((n, 2)) if not p.push_q else np.asarray(p.push_q, float).reshape(n, 2)
+    q = np.zeros((n, 2))
+    l_cmd = tendons.tendon_lengths(q)
+    out_t, out_q, out_qh, out_qt, out_l = [], [], [], [], []
+    window = []
+    for k in range(steps):
+        t = k * dt
+        q_target = np.zeros((n, 2))
+        for t0, qt in targets:
+            if t >= t0 and t > calibration_s:
+                q_target = np.asarray(qt, float)
+        # plant: lag toward what the tendons command, plus disturbances
+        q_cmd = tendons.q_of(l_cmd)
+        if t >= p.load_from:
+            q_cmd = q_cmd + load
+        if p.push_at <= t < p.push_at + p.push_duration:
+            q_cmd = q_cmd + push
+        q = q + (q_cmd - q) * (1.0 - math.exp(-dt / p.tau))
+        # IMU reports
+        drift = np.zeros(n)
+        if t > calibration_s:
+            drift = signs * math.radians(p.drift_rate_deg_per_min) * (t - calibration_s) / 60.0
+            if t >= p.jump_at:
+                drift[-1] += math.radians(p.jump_deg)
+        R_imu = imu_orientations(q, robot.R_W_0, robot.imu_s, robot.R_mount)
+        noise = exp_so3(rng.normal(scale=math.radians(p.noise_deg), size=(n, 3)))
+        R_rep = np.swapaxes(heading, -1, -2) @ drift_rotation(drift) @ R_imu @ noise
+        quat = matrix_to_quat_wxyz(R_rep)
+        # estimate
+        if estimator is None:
+            q_hat = tendons.q_of(l_cmd)
+        elif t <= calibration_s:
+            window.append(quat)
+            q_hat = np.zeros((n, 2))
+        else:
+            if window:
+                estimator.reset(calibrate_window(np.array(window), robot))
+                window = []
+            q_hat = estimator.step(Frame(t, quat)).q
+        if t > calibration_s:
+            l_cmd = control_step(tendons, q_target, q_hat, l_cmd, dt, controller)
+        out_t.append(t)
+        out_q.append(q.copy())
+        out_qh.append(np.asarray(q_hat, float).copy())
+        out_qt.append(q_target)
+        out_l.append(l_cmd.copy())
+    return ClosedLoopResult(
+        np.array(out_t), np.array(out_q), np.array(out_qh), np.array(out_qt), np.array(out_l)
+    )

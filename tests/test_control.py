@@ -1,0 +1,87 @@
+"""Tendon-space shape control (seed eq. 11) on the simulated plant."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pcc_estimation.control import ControllerParams, TendonMap, control_step
+from pcc_estimation.estimators import make_estimator
+from pcc_estimation.plant import PlantParams, run_closed_loop
+from pcc_estimation.recording import RobotSpec, SegmentSpec
+
+ROBOT = RobotSpec((SegmentSpec(0.375),))  # one segment, IMU at the tip (seed section VII)
+
+
+def test_tendon_map_inverse_and_jacobian(rng):
+    robot = RobotSpec((SegmentSpec(0.3), SegmentSpec(0.25)))
+    tm = TendonMap.from_robot(robot)
+    q = rng.normal(scale=0.4, size=(2, 2))
+    np.testing.assert_allclose(tm.q_of(tm.tendon_lengths(q)), q, atol=1e-12)
+    J = tm.jacobian()
+    dl = rng.normal(scale=1e-3, size=tm.m)
+    l0 = tm.tendon_lengths(q)
+    np.testing.assert_allclose((tm.q_of(l0 + dl) - tm.q_of(l0)).ravel(), J @ dl, atol=1e-12)
+
+
+def test_control_step_limits():
+    tm = TendonMap.from_robot(ROBOT)
+    lengths = tm.tendon_lengths(np.zeros((1, 2)))
+    p = ControllerParams(max_rate=0.01, min_length=0.37, max_length=0.38)
+    new = control_step(tm, np.array([[2.0, 0.0]]), np.zeros((1, 2)), lengths, 1.0, p)
+    assert np.all(np.abs(new - lengths) <= 0.01 + 1e-12)
+    assert np.all((new >= 0.37) & (new <= 0.38))
+
+
+TARGETS_DEG = [10.0, 20.0, 30.0, 37.0, 45.0, 55.0]
+HOLD = 8.0
+
+
+def _targets():
+    return [(2.0 + k * HOLD, np.array([[math.radians(a), 0.0]])) for k, a in enumerate(TARGETS_DEG)]
+
+
+def _held_error(res) -> float:
+    """Worst |bending error| over the last 3 s of every hold, deg."""
+    err = np.abs(res.bending_error_deg()[:, 0])
+    worst = 0.0
+    for k in range(len(TARGETS_DEG)):
+        end = 2.0 + (k + 1) * HOLD
+        sel = (res.t > end - 3.0) & (res.t <= end)
+        worst = max(worst, float(np.median(err[sel])))
+    return worst
+
+
+@pytest.fixture(scope="module")
+def runs():
+    plant = PlantParams(
+        drift_rate_deg_per_min=1.0,
+        jump_deg=20.0,
+        jump_at=10.0,
+        load_q=(math.radians(6.0), 0.0),
+        load_from=2.0,
+        seed=3,
+    )
+    duration = 2.0 + HOLD * len(TARGETS_DEG)
+    out = {}
+    for label, est in (
+        ("open-loop", None),
+        ("smoother", make_estimator("smoother")),
+        ("baseline", make_estimator("baseline")),
+    ):
+        out[label] = run_closed_loop(ROBOT, _targets(), duration, est, plant=plant)
+    return out
+
+
+def test_closed_loop_on_smoother_holds_targets(runs):
+    assert _held_error(runs["smoother"]) < 1.0
+
+
+def test_open_loop_does_not_reject_the_load(runs):
+    assert _held_error(runs["open-loop"]) > 3.0
+
+
+def test_closed_loop_on_baseline_suffers_the_drift(runs):
+    assert _held_error(runs["baseline"]) > 1.0
