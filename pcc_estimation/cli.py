@@ -421,6 +421,72 @@ def _kv_list(values: list[str] | None, what: str) -> list[str]:
     return out
 
 
+def cmd_control(args: argparse.Namespace) -> int:
+    import math
+
+    from .plant import PlantParams, run_closed_loop
+    from .recording import (
+        CalibrationSpec,
+        Meta,
+        RobotSpec,
+        SegmentSpec,
+        TendonSpec,
+        write_recording,
+    )
+
+    if not args.sim:
+        raise CliError(
+            "pcc control runs on the simulated plant (--sim); closing the loop on hardware is "
+            "not implemented yet"
+        )
+    vals = args.target
+    n = args.segments
+    if len(vals) % (2 * n):
+        raise CliError(f"--target takes DX DY per segment ({2 * n} numbers per target, deg)")
+    per = 2 * n
+    targets = [
+        (2.0 + k * args.hold, np.radians(np.array(vals[k * per : (k + 1) * per])).reshape(n, 2))
+        for k in range(len(vals) // per)
+    ]
+    length = args.length / n
+    tendons = tuple(
+        TendonSpec(f"tendon{3 * i + j + 1}_length", a, 0.03)
+        for i in range(n)
+        for j, a in enumerate((0.0, 120.0, 240.0))
+    )
+    segments = tuple(SegmentSpec(length, tendons=tendons[3 * i : 3 * i + 3]) for i in range(n))
+    robot = RobotSpec(segments)
+    plant = PlantParams(
+        drift_rate_deg_per_min=args.drift_rate,
+        jump_deg=args.jump_deg,
+        jump_at=args.jump_at,
+        load_q=tuple(np.radians([args.load] + [0.0] * (2 * n - 1))) if args.load else (),
+        load_from=args.load_from,
+        noise_deg=args.noise,
+        seed=args.seed,
+    )
+    est = (
+        None if args.estimator == "open-loop" else _estimator(args.estimator, _parse_kv(args.param))
+    )
+    duration = 2.0 + args.hold * len(targets)
+    res = run_closed_loop(robot, targets, duration, est, rate_hz=args.rate, plant=plant)
+    err = res.bending_error_deg()
+    for k, (t0, qt) in enumerate(targets):
+        sel = (res.t > t0 + 0.75 * args.hold) & (res.t <= t0 + args.hold)
+        target = ", ".join(f"{math.degrees(v):.1f}" for v in qt.ravel())
+        print(f"target {k + 1} ({target}) deg: steady error {np.median(err[sel]):.2f} deg")
+    meta = Meta(
+        args.rate,
+        robot,
+        CalibrationSpec(straight_until=2.0),
+        name="control-sim",
+        extra={"control": {"estimator": args.estimator, "alpha": 2.0}},
+    )
+    out = write_recording(args.record, meta, res.frames(), float_format="%.17g")
+    print(f"recorded the run (reports, tendon lengths, set points, truth) in {out}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
@@ -602,6 +668,39 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--out", required=True, help="recording folder to write")
     add_common(im)
     im.set_defaults(func=cmd_import_mocap)
+
+    ct = sub.add_parser(
+        "control",
+        help="closed-loop shape control (seed eq. 11) on the simulated plant",
+        description="Drive a simulated tendon-driven robot to bending targets with "
+        "l_dot = alpha J^+ (q_target - q_hat), q_hat from an estimator (closed loop) or f(l) "
+        "(open-loop); with IMU drift, a jump, noise and an optional tip load. The run is "
+        "recorded.",
+    )
+    ct.add_argument("--sim", action="store_true", help="the simulated plant")
+    ct.add_argument(
+        "--target",
+        nargs="+",
+        type=float,
+        required=True,
+        metavar="DEG",
+        help="DX DY per segment for each target, deg (e.g. --target 30 0 45 0)",
+    )
+    ct.add_argument("--estimator", default="smoother", choices=["open-loop", *est_names])
+    ct.add_argument("--param", action="append", metavar="KEY=VALUE", help="estimator parameter")
+    ct.add_argument("--segments", type=int, default=1)
+    ct.add_argument("--length", type=float, default=0.375, help="total length, m")
+    ct.add_argument("--hold", type=float, default=8.0, help="seconds per target")
+    ct.add_argument("--rate", type=float, default=20.0, help="control rate, Hz")
+    ct.add_argument("--drift-rate", type=float, default=1.0, help="IMU drift, deg/min")
+    ct.add_argument("--jump-deg", type=float, default=20.0, help="drift jump of the last IMU")
+    ct.add_argument("--jump-at", type=float, default=6.0, help="time of the jump, s")
+    ct.add_argument("--load", type=float, default=0.0, help="bending a tip load adds, deg")
+    ct.add_argument("--load-from", type=float, default=2.0, help="load from this time, s")
+    ct.add_argument("--noise", type=float, default=0.3, help="IMU orientation noise, deg")
+    ct.add_argument("--seed", type=int, default=0)
+    ct.add_argument("--record", required=True, metavar="DIR", help="recording folder to write")
+    ct.set_defaults(func=cmd_control)
 
     b = sub.add_parser(
         "bench",

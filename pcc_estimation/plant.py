@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 from numpy.typing import NDArray
 
 from .calibration import calibrate_window
@@ -52,6 +53,26 @@ class ClosedLoopResult:
     q_hat: Array  # (F, n, 2), rad (what the controller used)
     q_target: Array  # (F, n, 2), rad
     l_cmd: Array  # (F, m), m
+    quat_wxyz: Array  # (F, n, 4), the IMU reports the estimator saw
+    drift: Array  # (F, n), true drift, rad
+
+    def frames(self) -> pd.DataFrame:
+        """The run as a ``frames.csv`` table: reports, tendon lengths, set point and truth."""
+        F, n = self.q_true.shape[:2]
+        cols: dict[str, Array] = {"t": self.t}
+        for i in range(n):
+            for j, c in enumerate("wxyz"):
+                cols[f"imu{i + 1}_q{c}"] = self.quat_wxyz[:, i, j]
+        for j in range(self.l_cmd.shape[1]):
+            cols[f"tendon{j + 1}_length"] = self.l_cmd[:, j]
+        for i in range(n):
+            cols[f"target_seg{i + 1}_dx"] = self.q_target[:, i, 0]
+            cols[f"target_seg{i + 1}_dy"] = self.q_target[:, i, 1]
+        for i in range(n):
+            cols[f"gt_seg{i + 1}_dx"] = self.q_true[:, i, 0]
+            cols[f"gt_seg{i + 1}_dy"] = self.q_true[:, i, 1]
+            cols[f"gt_imu{i + 1}_drift"] = self.drift[:, i]
+        return pd.DataFrame(cols)
 
     def bending_error_deg(self) -> Array:
         """``|q_true - q_target|`` per frame and segment, deg: the angle between the bending the
@@ -93,7 +114,7 @@ def run_closed_loop(
     push = np.zeros((n, 2)) if not p.push_q else np.asarray(p.push_q, float).reshape(n, 2)
     q = np.zeros((n, 2))
     l_cmd = tendons.tendon_lengths(q)
-    out_t, out_q, out_qh, out_qt, out_l = [], [], [], [], []
+    out_t, out_q, out_qh, out_qt, out_l, out_quat, out_d = [], [], [], [], [], [], []
     window = []
     for k in range(steps):
         t = k * dt
@@ -136,6 +157,14 @@ def run_closed_loop(
         out_qh.append(np.asarray(q_hat, float).copy())
         out_qt.append(q_target)
         out_l.append(l_cmd.copy())
+        out_quat.append(quat)
+        out_d.append(drift)
     return ClosedLoopResult(
-        np.array(out_t), np.array(out_q), np.array(out_qh), np.array(out_qt), np.array(out_l)
+        np.array(out_t),
+        np.array(out_q),
+        np.array(out_qh),
+        np.array(out_qt),
+        np.array(out_l),
+        np.array(out_quat),
+        np.array(out_d),
     )

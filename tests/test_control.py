@@ -85,3 +85,30 @@ def test_open_loop_does_not_reject_the_load(runs):
 
 def test_closed_loop_on_baseline_suffers_the_drift(runs):
     assert _held_error(runs["baseline"]) > 1.0
+
+
+def test_pcc_control_sim_records_the_run(tmp_path, capsys):
+    from pcc_estimation.cli import main
+    from pcc_estimation.recording import read_recording
+
+    rec_dir = tmp_path / "ctl"
+    argv = [
+        "control",
+        "--sim",
+        "--target",
+        "30",
+        "0",
+        "--hold",
+        "5",
+        "--load",
+        "6",
+        "--record",
+        str(rec_dir),
+    ]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    steady = float(out.split("steady error ")[1].split()[0])
+    assert steady < 1.0
+    rec = read_recording(rec_dir)
+    assert rec.has("tendon3_length", "target_seg1_dx", "gt_seg1_dx", "gt_imu1_drift")
+    assert main(["control", "--target", "30", "0", "--record", str(tmp_path / "x")]) == 2
