@@ -441,21 +441,21 @@ def cmd_control(args: argparse.Namespace) -> int:
         )
     vals = args.target
     n = args.segments
-    if len(vals) % (2 * n):
-        raise CliError(f"--target takes DX DY per segment ({2 * n} numbers per target, deg)")
     per = 2 * n
+    if len(vals) % per:
+        raise CliError(f"--target takes DX DY per segment ({per} numbers per target, deg)")
     targets = [
         (2.0 + k * args.hold, np.radians(np.array(vals[k * per : (k + 1) * per])).reshape(n, 2))
         for k in range(len(vals) // per)
     ]
-    length = args.length / n
     tendons = tuple(
         TendonSpec(f"tendon{3 * i + j + 1}_length", a, 0.03)
         for i in range(n)
         for j, a in enumerate((0.0, 120.0, 240.0))
     )
-    segments = tuple(SegmentSpec(length, tendons=tendons[3 * i : 3 * i + 3]) for i in range(n))
-    robot = RobotSpec(segments)
+    robot = RobotSpec(
+        tuple(SegmentSpec(args.length / n, tendons=tendons[3 * i : 3 * i + 3]) for i in range(n))
+    )
     plant = PlantParams(
         drift_rate_deg_per_min=args.drift_rate,
         jump_deg=args.jump_deg,
@@ -465,26 +465,90 @@ def cmd_control(args: argparse.Namespace) -> int:
         noise_deg=args.noise,
         seed=args.seed,
     )
-    est = (
-        None if args.estimator == "open-loop" else _estimator(args.estimator, _parse_kv(args.param))
-    )
+    open_loop = args.estimator == "open-loop"
+    name = "closed-form" if open_loop else args.estimator  # open loop still records estimates
+    est = _estimator(name, {} if open_loop else _parse_kv(args.param))
     duration = 2.0 + args.hold * len(targets)
-    res = run_closed_loop(robot, targets, duration, est, rate_hz=args.rate, plant=plant)
-    err = res.bending_error_deg()
+    if args.in_process:
+        res = run_closed_loop(
+            robot, targets, duration, None if open_loop else est, rate_hz=args.rate, plant=plant
+        )
+        t, q_true, q_target = res.t, res.q_true, res.q_target
+        meta = Meta(args.rate, robot, CalibrationSpec(straight_until=2.0), name="control-sim")
+        out = write_recording(args.record, meta, res.frames(), float_format="%.17g")
+    else:
+        t, q_true, q_target = _control_on_devices(args, robot, targets, plant, est, open_loop)
+        out = Path(args.record)
+    err = np.degrees(np.linalg.norm(q_true - q_target, axis=-1))
     for k, (t0, qt) in enumerate(targets):
-        sel = (res.t > t0 + 0.75 * args.hold) & (res.t <= t0 + args.hold)
+        sel = (t > t0 + 0.75 * args.hold) & (t <= t0 + args.hold)
         target = ", ".join(f"{math.degrees(v):.1f}" for v in qt.ravel())
         print(f"target {k + 1} ({target}) deg: steady error {np.median(err[sel]):.2f} deg")
-    meta = Meta(
-        args.rate,
-        robot,
-        CalibrationSpec(straight_until=2.0),
-        name="control-sim",
-        extra={"control": {"estimator": args.estimator, "alpha": 2.0}},
-    )
-    out = write_recording(args.record, meta, res.frames(), float_format="%.17g")
-    print(f"recorded the run (reports, tendon lengths, set points, truth) in {out}")
+    print(f"recorded the run in {out}")
     return 0
+
+
+def _control_on_devices(args, robot, targets, plant, est, open_loop):
+    """The closed loop through the real drivers: a simulated plant behind an emulated IMU board
+    and an emulated Dynamixel bus, pcc live's loop with eq. 11 acting on the motors."""
+    from .control import TendonMap
+    from .drivers.dynamixel_bus import EmulatedDynamixelBus
+    from .drivers.emulators import EmulatedImuBoard
+    from .drivers.imu import ImuStream
+    from .drivers.motors import TendonMotors
+    from .live import ShapeLoop, run_live
+    from .plant import DevicePlant
+
+    n = robot.n
+    duration = 2.0 + args.hold * len(targets)
+    ids = list(range(1, 3 * n + 1))
+    bus = EmulatedDynamixelBus(ids)
+    device_plant = DevicePlant(robot, bus, ids, args.spool_radius, args.rate, plant)
+    frames = int((duration + 2.0) * args.rate)
+    board = EmulatedImuBoard(np.zeros((frames, n, 4)), rate_hz=args.rate, source=device_plant)
+    motors = None
+    try:
+        motors = TendonMotors(
+            bus.port,
+            ids,
+            spool_radius=args.spool_radius,
+            zero_length=device_plant.straight,
+            profile_velocity=0,
+        )
+        loop = ShapeLoop(motors, TendonMap.from_robot(robot), targets, open_loop=open_loop)
+        with ImuStream(board.port, n_imus=n, stall_timeout=2.0) as stream:
+            board.start()
+            run_live(
+                stream,
+                est,
+                robot,
+                args.rate,
+                duration,
+                args.record,
+                calibration_s=2.0,
+                report=None,
+                name="control-sim",
+                motors=motors,
+                control=loop,
+            )
+    finally:
+        board.stop()
+        if motors is not None:
+            motors.close()
+        bus.stop()
+    t = np.array([x[0] for x in device_plant.truth])
+    q_true = np.array([x[1] for x in device_plant.truth])
+    drift = np.array([x[2] for x in device_plant.truth])
+    q_target = np.array([loop.target(tt) if tt > 2.0 else np.zeros((n, 2)) for tt in t])
+    truth: dict[str, np.ndarray] = {"t": t}
+    for i in range(n):
+        truth[f"gt_seg{i + 1}_dx"] = q_true[:, i, 0]
+        truth[f"gt_seg{i + 1}_dy"] = q_true[:, i, 1]
+        truth[f"gt_imu{i + 1}_drift"] = drift[:, i]
+        truth[f"target_seg{i + 1}_dx"] = q_target[:, i, 0]
+        truth[f"target_seg{i + 1}_dy"] = q_target[:, i, 1]
+    pd.DataFrame(truth).to_csv(Path(args.record) / "truth.csv", index=False)
+    return t, q_true, q_target
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -699,6 +763,13 @@ def build_parser() -> argparse.ArgumentParser:
     ct.add_argument("--load-from", type=float, default=2.0, help="load from this time, s")
     ct.add_argument("--noise", type=float, default=0.3, help="IMU orientation noise, deg")
     ct.add_argument("--seed", type=int, default=0)
+    ct.add_argument("--spool-radius", type=float, default=0.01, help="motor spool radius, m")
+    ct.add_argument(
+        "--in-process",
+        action="store_true",
+        help="step plant, IMUs and controller in one loop as fast as possible, instead of in "
+        "real time through the emulated IMU board and motors",
+    )
     ct.add_argument("--record", required=True, metavar="DIR", help="recording folder to write")
     ct.set_defaults(func=cmd_control)
 

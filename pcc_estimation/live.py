@@ -35,7 +35,7 @@ from .recorder import Recorder
 from .recording import CalibrationSpec, Meta, RobotSpec, imu_columns
 from .viewer import ShapeView
 
-__all__ = ["LiveStats", "run_live"]
+__all__ = ["LiveStats", "ShapeLoop", "run_live"]
 
 
 @dataclass
@@ -72,6 +72,7 @@ def run_live(
     raw: bool = False,
     motors: TendonMotors | None = None,
     view: ShapeView | None = None,
+    control: ShapeLoop | None = None,
 ) -> LiveStats:
     """Run the live loop for ``duration`` seconds of stream time.
 
@@ -100,6 +101,8 @@ def run_live(
         Present tendon lengths are read every frame and recorded as ``tendon{j}_length``.
     view : ShapeView, optional
         Offered every estimate (never waits for it).
+    control : ShapeLoop, optional
+        Closes the loop: after each live estimate, seed eq. 11 sets new tendon lengths.
 
     Returns
     -------
@@ -200,6 +203,8 @@ def run_live(
                         est_file.write(",".join(_cell(v) for v in row.values()) + "\n")
                     if view is not None:
                         view.offer(est.t, est.q)
+                    if control is not None and calibrated and received is f:
+                        control.act(est)
                     if status is not None and time.monotonic() - last_report > report_every:
                         last_report = time.monotonic()
                         status.offer(_status(est, stats))
@@ -210,6 +215,51 @@ def run_live(
             recorder.close()
         if est_file is not None:
             est_file.close()
+
+
+class ShapeLoop:
+    """Closed-loop shape control on live estimates (seed eq. 11) through the tendon motors.
+
+    Parameters
+    ----------
+    motors : TendonMotors
+        Commanded in absolute tendon lengths (their ``zero_length`` the straight lengths).
+    tendons : TendonMap
+    targets : list of (t_start, q_target (n, 2))
+        Set points from their start times on, rad.
+    params : ControllerParams, optional
+    """
+
+    def __init__(
+        self, motors: TendonMotors, tendons, targets, params=None, open_loop: bool = False
+    ) -> None:
+        self.motors = motors
+        self.open_loop = open_loop  # q_hat = f(l_cmd) instead of the estimate
+        self.tendons = tendons
+        self.targets = [(float(t0), np.asarray(q, float)) for t0, q in targets]
+        self.params = params
+        self.l_cmd = tendons.tendon_lengths(np.zeros((len(tendons.B), 2)))
+        self._t = None
+
+    def target(self, t: float) -> np.ndarray:
+        """The set point in force at t, (n, 2), rad (straight before the first)."""
+        q = np.zeros((len(self.tendons.B), 2))
+        for t0, qt in self.targets:
+            if t >= t0:
+                q = qt
+        return q
+
+    def act(self, est: Estimate) -> None:
+        """One control period on an estimate: new lengths to the motors."""
+        from .control import control_step
+
+        dt = 0.0 if self._t is None else est.t - self._t
+        self._t = est.t
+        q_hat = self.tendons.q_of(self.l_cmd) if self.open_loop else est.q
+        self.l_cmd = control_step(
+            self.tendons, self.target(est.t), q_hat, self.l_cmd, dt, self.params
+        )
+        self.motors.set_lengths(self.l_cmd)
 
 
 class _Reporter:

@@ -22,7 +22,7 @@ from .estimators.base import Estimator, Frame
 from .kinematics import drift_rotation, exp_so3, imu_orientations, matrix_to_quat_wxyz
 from .recording import RobotSpec
 
-__all__ = ["PlantParams", "ClosedLoopResult", "run_closed_loop"]
+__all__ = ["PlantParams", "ClosedLoopResult", "DevicePlant", "run_closed_loop"]
 
 Array = NDArray[np.float64]
 
@@ -81,6 +81,81 @@ class ClosedLoopResult:
         return np.degrees(np.linalg.norm(self.q_true - self.q_target, axis=-1))
 
 
+def _advance(
+    p: PlantParams, q: Array, q_cmd: Array, t: float, dt: float, load: Array, push: Array
+) -> Array:
+    """One plant step: lag toward what the tendons command, plus the disturbances at t."""
+    if t >= p.load_from:
+        q_cmd = q_cmd + load
+    if p.push_at <= t < p.push_at + p.push_duration:
+        q_cmd = q_cmd + push
+    return q + (q_cmd - q) * (1.0 - math.exp(-dt / p.tau))
+
+
+def _drift(p: PlantParams, t: float, calibration_s: float, signs: Array) -> Array:
+    """True drift at t, rad (zero in the calibration window)."""
+    drift = np.zeros(len(signs))
+    if t > calibration_s:
+        drift = signs * math.radians(p.drift_rate_deg_per_min) * (t - calibration_s) / 60.0
+        if t >= p.jump_at:
+            drift[-1] += math.radians(p.jump_deg)
+    return drift
+
+
+def _reports(rng, p: PlantParams, robot: RobotSpec, q: Array, drift: Array, heading: Array):
+    """What the IMUs report, (n, 4) wxyz: their own heading, drift, sensor-frame noise."""
+    R_imu = imu_orientations(q, robot.R_W_0, robot.imu_s, robot.R_mount)
+    noise = exp_so3(rng.normal(scale=math.radians(p.noise_deg), size=(robot.n, 3)))
+    return matrix_to_quat_wxyz(np.swapaxes(heading, -1, -2) @ drift_rotation(drift) @ R_imu @ noise)
+
+
+def _disturbances(p: PlantParams, n: int) -> tuple[Array, Array]:
+    load = np.zeros((n, 2)) if not p.load_q else np.asarray(p.load_q, float).reshape(n, 2)
+    push = np.zeros((n, 2)) if not p.push_q else np.asarray(p.push_q, float).reshape(n, 2)
+    return load, push
+
+
+class DevicePlant:
+    """The plant behind emulated devices: it reads the tendon motors' positions from an
+    emulated Dynamixel bus and is the ``source`` of an emulated IMU board's frames.
+
+    Parameters
+    ----------
+    robot : RobotSpec
+    bus : EmulatedDynamixelBus
+    motor_ids : list of int
+        In tendon order; ticks map to lengths as :class:`~pcc_estimation.drivers.motors.
+        TendonMotors` does (zero ticks at the straight lengths, +ticks shorten).
+    spool_radius : float
+        m.
+    rate_hz : float
+    plant : PlantParams
+    calibration_s : float
+        Straight, drift-free window at the start, s.
+    """
+
+    def __init__(self, robot, bus, motor_ids, spool_radius, rate_hz, plant, calibration_s=2.0):
+        self.robot, self.bus, self.ids = robot, bus, list(motor_ids)
+        self.radius, self.rate, self.p, self.cal_s = spool_radius, rate_hz, plant, calibration_s
+        self.tendons = TendonMap.from_robot(robot)
+        self.straight = self.tendons.tendon_lengths(np.zeros((robot.n, 2)))
+        self._rng = np.random.default_rng(plant.seed)
+        self._heading = drift_rotation(self._rng.uniform(-math.pi, math.pi, robot.n))
+        self._signs = np.where(np.arange(robot.n) % 2 == 0, 1.0, -1.0)
+        self._load, self._push = _disturbances(plant, robot.n)
+        self.q = np.zeros((robot.n, 2))
+        self.truth: list[tuple[float, Array, Array]] = []  # (t, q, drift) per frame sent
+
+    def __call__(self, k: int) -> Array:
+        t, dt = k / self.rate, 1.0 / self.rate
+        ticks = np.array([self.bus.position(i) for i in self.ids], dtype=float)
+        lengths = self.straight - ticks / 4096.0 * 2.0 * math.pi * self.radius
+        self.q = _advance(self.p, self.q, self.tendons.q_of(lengths), t, dt, self._load, self._push)
+        drift = _drift(self.p, t, self.cal_s, self._signs)
+        self.truth.append((t, self.q.copy(), drift))
+        return _reports(self._rng, self.p, self.robot, self.q, drift, self._heading)
+
+
 def run_closed_loop(
     robot: RobotSpec,
     targets: list[tuple[float, Array]],
@@ -110,8 +185,7 @@ def run_closed_loop(
     steps = int(round(duration * rate_hz)) + 1
     heading = drift_rotation(rng.uniform(-math.pi, math.pi, n))
     signs = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
-    load = np.zeros((n, 2)) if not p.load_q else np.asarray(p.load_q, float).reshape(n, 2)
-    push = np.zeros((n, 2)) if not p.push_q else np.asarray(p.push_q, float).reshape(n, 2)
+    load, push = _disturbances(p, n)
     q = np.zeros((n, 2))
     l_cmd = tendons.tendon_lengths(q)
     out_t, out_q, out_qh, out_qt, out_l, out_quat, out_d = [], [], [], [], [], [], []
@@ -122,23 +196,9 @@ def run_closed_loop(
         for t0, qt in targets:
             if t >= t0 and t > calibration_s:
                 q_target = np.asarray(qt, float)
-        # plant: lag toward what the tendons command, plus disturbances
-        q_cmd = tendons.q_of(l_cmd)
-        if t >= p.load_from:
-            q_cmd = q_cmd + load
-        if p.push_at <= t < p.push_at + p.push_duration:
-            q_cmd = q_cmd + push
-        q = q + (q_cmd - q) * (1.0 - math.exp(-dt / p.tau))
-        # IMU reports
-        drift = np.zeros(n)
-        if t > calibration_s:
-            drift = signs * math.radians(p.drift_rate_deg_per_min) * (t - calibration_s) / 60.0
-            if t >= p.jump_at:
-                drift[-1] += math.radians(p.jump_deg)
-        R_imu = imu_orientations(q, robot.R_W_0, robot.imu_s, robot.R_mount)
-        noise = exp_so3(rng.normal(scale=math.radians(p.noise_deg), size=(n, 3)))
-        R_rep = np.swapaxes(heading, -1, -2) @ drift_rotation(drift) @ R_imu @ noise
-        quat = matrix_to_quat_wxyz(R_rep)
+        q = _advance(p, q, tendons.q_of(l_cmd), t, dt, load, push)
+        drift = _drift(p, t, calibration_s, signs)
+        quat = _reports(rng, p, robot, q, drift, heading)
         # estimate
         if estimator is None:
             q_hat = tendons.q_of(l_cmd)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from pcc_estimation.control import ControllerParams, TendonMap, control_step
@@ -87,7 +88,13 @@ def test_closed_loop_on_baseline_suffers_the_drift(runs):
     assert _held_error(runs["baseline"]) > 1.0
 
 
-def test_pcc_control_sim_records_the_run(tmp_path, capsys):
+def _steady(out: str) -> float:
+    return float(out.split("steady error ")[1].split()[0])
+
+
+@pytest.mark.parametrize(("estimator", "closes"), [("smoother", True), ("open-loop", False)])
+def test_pcc_control_through_the_drivers(tmp_path, capsys, estimator, closes):
+    """Real time: emulated IMU board and Dynamixel bus on ptys, the real drivers, a load."""
     from pcc_estimation.cli import main
     from pcc_estimation.recording import read_recording
 
@@ -99,6 +106,36 @@ def test_pcc_control_sim_records_the_run(tmp_path, capsys):
         "30",
         "0",
         "--hold",
+        "4",
+        "--load",
+        "6",
+        "--estimator",
+        estimator,
+        "--record",
+        str(rec_dir),
+    ]
+    assert main(argv) == 0
+    steady = _steady(capsys.readouterr().out)
+    assert (steady < 1.0) if closes else (steady > 3.0)
+    rec = read_recording(rec_dir)
+    assert rec.has("tendon1_length", "tendon3_length")
+    truth = pd.read_csv(rec_dir / "truth.csv")
+    assert {"gt_seg1_dx", "gt_imu1_drift", "target_seg1_dx"} <= set(truth.columns)
+
+
+def test_pcc_control_in_process_records_everything(tmp_path, capsys):
+    from pcc_estimation.cli import main
+    from pcc_estimation.recording import read_recording
+
+    rec_dir = tmp_path / "ctl"
+    argv = [
+        "control",
+        "--sim",
+        "--in-process",
+        "--target",
+        "30",
+        "0",
+        "--hold",
         "5",
         "--load",
         "6",
@@ -106,9 +143,7 @@ def test_pcc_control_sim_records_the_run(tmp_path, capsys):
         str(rec_dir),
     ]
     assert main(argv) == 0
-    out = capsys.readouterr().out
-    steady = float(out.split("steady error ")[1].split()[0])
-    assert steady < 1.0
+    assert _steady(capsys.readouterr().out) < 1.0
     rec = read_recording(rec_dir)
     assert rec.has("tendon3_length", "target_seg1_dx", "gt_seg1_dx", "gt_imu1_drift")
     assert main(["control", "--target", "30", "0", "--record", str(tmp_path / "x")]) == 2

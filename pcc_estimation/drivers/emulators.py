@@ -12,7 +12,7 @@ import os
 import threading
 import time
 import tty
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +75,9 @@ class EmulatedImuBoard(PtyDevice):
         Reports to send (unit quaternions; sent as int16, so 2^-14 resolution).
     raw : tuple of three ndarrays (frames, n, 3), optional
         Raw mode: gyro, accelerometer, magnetometer instead (quaternion fields zero).
+    source : callable, optional
+        ``source(k)`` gives frame k's reports (n, 4) when it is sent: a simulated plant in the
+        loop (``quat_wxyz`` then only sets how many frames).
     rate_hz : float or None
         Frame rate; None sends as fast as the pty takes them (a burst).
     faults : iterable of Fault
@@ -89,9 +92,13 @@ class EmulatedImuBoard(PtyDevice):
         faults: Iterable[Fault] = (),
         seed: int = 0,
         raw: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        source: Callable[[int], np.ndarray] | None = None,
     ) -> None:
         super().__init__()
         self.quat_wxyz = np.asarray(quat_wxyz, dtype=float)
+        # source(k) -> (n, 4) computes frame k's reports when it is sent (a plant in the loop);
+        # quat_wxyz then only fixes the number of frames
+        self.source = source
         # raw mode (AMG): gyro (rad/s), accel (m/s^2), mag (uT), each (frames, n, 3); the chip
         # does not fuse then, so the quaternion fields read zero, as on the real board.
         self.raw = raw
@@ -108,7 +115,8 @@ class EmulatedImuBoard(PtyDevice):
         if self.raw is not None:
             g, a, m = (v[k] for v in self.raw)
             return encode_frame(k, k * dt_us, np.zeros_like(self.quat_wxyz[k]), None, g, a, m)
-        q = self.quat_wxyz[k] / np.linalg.norm(self.quat_wxyz[k], axis=1, keepdims=True)
+        q = self.quat_wxyz[k] if self.source is None else self.source(k)
+        q = q / np.linalg.norm(q, axis=1, keepdims=True)
         return encode_frame(k, k * dt_us, q)
 
     def run(self) -> None:
