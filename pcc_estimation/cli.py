@@ -434,10 +434,9 @@ def cmd_control(args: argparse.Namespace) -> int:
         write_recording,
     )
 
-    if not args.sim:
+    if not args.sim and not (args.imu_port and args.motor_port and args.motor_ids):
         raise CliError(
-            "pcc control runs on the simulated plant (--sim); closing the loop on hardware is "
-            "not implemented yet"
+            "pcc control needs --sim, or --imu-port, --motor-port and --motor-ids for hardware"
         )
     vals = args.target
     n = args.segments
@@ -469,6 +468,8 @@ def cmd_control(args: argparse.Namespace) -> int:
     name = "closed-form" if open_loop else args.estimator  # open loop still records estimates
     est = _estimator(name, {} if open_loop else _parse_kv(args.param))
     duration = 2.0 + args.hold * len(targets)
+    if not args.sim:
+        return _control_on_hardware(args, robot, targets, est, open_loop)
     if args.in_process:
         res = run_closed_loop(
             robot, targets, duration, None if open_loop else est, rate_hz=args.rate, plant=plant
@@ -485,6 +486,45 @@ def cmd_control(args: argparse.Namespace) -> int:
         target = ", ".join(f"{math.degrees(v):.1f}" for v in qt.ravel())
         print(f"target {k + 1} ({target}) deg: steady error {np.median(err[sel]):.2f} deg")
     print(f"recorded the run in {out}")
+    return 0
+
+
+def _control_on_hardware(args, robot, targets, est, open_loop) -> int:
+    """The same loop as ``_control_on_devices`` on the real IMU board and motors."""
+    from .control import TendonMap
+    from .drivers.imu import ImuStream
+    from .drivers.motors import TendonMotors
+    from .live import ShapeLoop, run_live
+
+    tendon_map = TendonMap.from_robot(robot)
+    straight = tendon_map.tendon_lengths(np.zeros((robot.n, 2)))
+    ids = [int(x) for x in args.motor_ids.split(",")]
+    if len(ids) != tendon_map.m:
+        raise CliError(f"--motor-ids lists {len(ids)} motors, the robot has {tendon_map.m} tendons")
+    duration = 2.0 + args.hold * len(targets)
+    # The robot must be straight when this starts: that pose is the zero of every tendon.
+    with (
+        TendonMotors(
+            args.motor_port, ids, spool_radius=args.spool_radius, zero_length=straight
+        ) as motors,
+        ImuStream(args.imu_port, args.baud, n_imus=robot.n) as stream,
+    ):
+        loop = ShapeLoop(motors, tendon_map, targets, open_loop=open_loop)
+        stats = run_live(
+            stream,
+            est,
+            robot,
+            args.rate,
+            duration,
+            args.record,
+            calibration_s=2.0,
+            report=print,
+            name="control",
+            motors=motors,
+            control=loop,
+        )
+    print(stats.summary())
+    print(f"recorded the run in {args.record}")
     return 0
 
 
@@ -742,6 +782,10 @@ def build_parser() -> argparse.ArgumentParser:
         "recorded.",
     )
     ct.add_argument("--sim", action="store_true", help="the simulated plant")
+    ct.add_argument("--imu-port", help="serial port of the IMU board (hardware)")
+    ct.add_argument("--baud", type=int, default=115200, help="IMU port baud rate")
+    ct.add_argument("--motor-port", help="serial port of the Dynamixel motors (hardware)")
+    ct.add_argument("--motor-ids", help="comma-separated motor IDs, in tendon order (hardware)")
     ct.add_argument(
         "--target",
         nargs="+",

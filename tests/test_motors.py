@@ -68,6 +68,11 @@ def test_torque_off_on_exception(bus):
     assert not any(bus.torque(i) for i in IDS)
 
 
+def test_unopenable_port_is_one_line():
+    with pytest.raises(MotorError, match="/dev/nonexistent-u2d2: cannot open the motor port"):
+        TendonMotors("/dev/nonexistent-u2d2", IDS, spool_radius=0.01)
+
+
 def test_silent_motor_is_named():
     b = EmulatedDynamixelBus(IDS, silent=(2,))
     try:

@@ -83,7 +83,11 @@ class TendonMotors:
         self.max_length = None if max_length is None else np.asarray(max_length, float)
         self._port = PortHandler(port)
         self._ph = PacketHandler(2.0)
-        if not self._port.openPort():
+        try:
+            opened = self._port.openPort()
+        except Exception as e:  # noqa: BLE001 - the SDK raises pyserial's errors as they come
+            raise MotorError(f"{port}: cannot open the motor port ({e})") from None
+        if not opened:
             raise MotorError(f"{port}: cannot open the motor port")
         self._torque_on = False
         try:
