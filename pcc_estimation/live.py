@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .calibration import calibrate_window
+from .control import ControllerParams, TendonMap, control_step
 from .drivers.imu import ImuStream
 from .drivers.imu_protocol import ImuFrame
 from .drivers.motors import TendonMotors
@@ -231,7 +232,12 @@ class ShapeLoop:
     """
 
     def __init__(
-        self, motors: TendonMotors, tendons, targets, params=None, open_loop: bool = False
+        self,
+        motors: TendonMotors,
+        tendons: TendonMap,
+        targets: list[tuple[float, np.ndarray]],
+        params: ControllerParams | None = None,
+        open_loop: bool = False,
     ) -> None:
         self.motors = motors
         self.open_loop = open_loop  # q_hat = f(l_cmd) instead of the estimate
@@ -251,8 +257,6 @@ class ShapeLoop:
 
     def act(self, est: Estimate) -> None:
         """One control period on an estimate: new lengths to the motors."""
-        from .control import control_step
-
         dt = 0.0 if self._t is None else est.t - self._t
         self._t = est.t
         q_hat = self.tendons.q_of(self.l_cmd) if self.open_loop else est.q
