@@ -775,7 +775,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ct = sub.add_parser(
         "control",
-        help="closed-loop shape control (seed eq. 11) on the simulated plant",
+        help="closed-loop shape control (seed eq. 11), simulated or on hardware",
         description="Drive a simulated tendon-driven robot to bending targets with "
         "l_dot = alpha J^+ (q_target - q_hat), q_hat from an estimator (closed loop) or f(l) "
         "(open-loop); with IMU drift, a jump, noise and an optional tip load. The run is "

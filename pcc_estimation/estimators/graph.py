@@ -235,7 +235,8 @@ class GraphEstimator(_FactorGraphBase):
 
     name = "graph"
     assumptions = (
-        "PCC without torsion; drift about gravity following a robust (Huber) random walk; q a "
+        "PCC without torsion; drift about gravity following a robust (Cauchy by default) "
+        "random walk; q a "
         "random walk; one graph per frame with the previous frame's marginal as prior (LM)."
     )
     Params = GraphParams
@@ -292,7 +293,8 @@ class SmootherEstimator(_FactorGraphBase):
 
     name = "smoother"
     assumptions = (
-        "PCC without torsion; drift about gravity following a robust (Huber) random walk; q a "
+        "PCC without torsion; drift about gravity following a robust (Cauchy by default) "
+        "random walk; q a "
         "random walk (or constant velocity); fixed-lag smoothing over `lag` s (ISAM2), or the "
         "whole recording with batch=1."
     )
