@@ -537,7 +537,7 @@ def _control_on_devices(args, robot, targets, plant, est, open_loop):
     from .drivers.imu import ImuStream
     from .drivers.motors import TendonMotors
     from .live import ShapeLoop, run_live
-    from .plant import DevicePlant
+    from .plant import DevicePlant, truth_columns
 
     n = robot.n
     duration = 2.0 + args.hold * len(targets)
@@ -580,13 +580,7 @@ def _control_on_devices(args, robot, targets, plant, est, open_loop):
     q_true = np.array([x[1] for x in device_plant.truth])
     drift = np.array([x[2] for x in device_plant.truth])
     q_target = np.array([loop.target(tt) if tt > 2.0 else np.zeros((n, 2)) for tt in t])
-    truth: dict[str, np.ndarray] = {"t": t}
-    for i in range(n):
-        truth[f"gt_seg{i + 1}_dx"] = q_true[:, i, 0]
-        truth[f"gt_seg{i + 1}_dy"] = q_true[:, i, 1]
-        truth[f"gt_imu{i + 1}_drift"] = drift[:, i]
-        truth[f"target_seg{i + 1}_dx"] = q_target[:, i, 0]
-        truth[f"target_seg{i + 1}_dy"] = q_target[:, i, 1]
+    truth = {"t": t} | truth_columns(q_target, q_true, drift)
     pd.DataFrame(truth).to_csv(Path(args.record) / "truth.csv", index=False)
     return t, q_true, q_target
 

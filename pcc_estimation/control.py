@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from .kinematics import tendon_matrix
 from .recording import RobotSpec
 
-__all__ = ["TendonMap", "ControllerParams", "control_step"]
+__all__ = ["TendonMap", "ControllerParams", "control_step", "target_at"]
 
 Array = NDArray[np.float64]
 _DEFAULT_ANGLES_DEG = (0.0, 120.0, 240.0)
@@ -130,3 +130,13 @@ def control_step(
     lo = -math.inf if p.min_length is None else p.min_length
     hi = math.inf if p.max_length is None else p.max_length
     return np.clip(out, lo, hi)
+
+
+def target_at(targets: list[tuple[float, Array]], t: float, n: int) -> Array:
+    """The set point in force at t: the last of ``(t_start, q (n, 2))`` that has started, or
+    straight (zeros) before the first."""
+    q = np.zeros((n, 2))
+    for t0, qt in targets:
+        if t >= t0:
+            q = np.asarray(qt, dtype=float)
+    return q

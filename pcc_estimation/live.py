@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .calibration import calibrate_window
-from .control import ControllerParams, TendonMap, control_step
+from .control import ControllerParams, TendonMap, control_step, target_at
 from .drivers.imu import ImuStream
 from .drivers.imu_protocol import ImuFrame
 from .drivers.motors import TendonMotors
@@ -249,11 +249,7 @@ class ShapeLoop:
 
     def target(self, t: float) -> np.ndarray:
         """The set point in force at t, (n, 2), rad (straight before the first)."""
-        q = np.zeros((len(self.tendons.B), 2))
-        for t0, qt in self.targets:
-            if t >= t0:
-                q = qt
-        return q
+        return target_at(self.targets, t, len(self.tendons.B))
 
     def act(self, est: Estimate) -> None:
         """One control period on an estimate: new lengths to the motors."""

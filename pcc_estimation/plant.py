@@ -17,12 +17,12 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .calibration import calibrate_window
-from .control import ControllerParams, TendonMap, control_step
+from .control import ControllerParams, TendonMap, control_step, target_at
 from .estimators.base import Estimator, Frame
 from .kinematics import drift_rotation, exp_so3, imu_orientations, matrix_to_quat_wxyz
 from .recording import RobotSpec
 
-__all__ = ["PlantParams", "ClosedLoopResult", "DevicePlant", "run_closed_loop"]
+__all__ = ["PlantParams", "ClosedLoopResult", "DevicePlant", "run_closed_loop", "truth_columns"]
 
 Array = NDArray[np.float64]
 
@@ -42,6 +42,21 @@ class PlantParams:
     jump_at: float = math.inf  # s
     noise_deg: float = 0.3  # orientation noise per axis, deg
     seed: int = 0
+
+
+def truth_columns(q_target: Array, q_true: Array, drift: Array) -> dict[str, Array]:
+    """``target_seg{i}_dx/dy`` and ``gt_seg{i}_dx/dy``, ``gt_imu{i}_drift`` columns, from
+    (F, n, 2), (F, n, 2) and (F, n) arrays (recording-format.md)."""
+    cols: dict[str, Array] = {}
+    n = q_true.shape[1]
+    for i in range(n):
+        cols[f"target_seg{i + 1}_dx"] = q_target[:, i, 0]
+        cols[f"target_seg{i + 1}_dy"] = q_target[:, i, 1]
+    for i in range(n):
+        cols[f"gt_seg{i + 1}_dx"] = q_true[:, i, 0]
+        cols[f"gt_seg{i + 1}_dy"] = q_true[:, i, 1]
+        cols[f"gt_imu{i + 1}_drift"] = drift[:, i]
+    return cols
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,13 +80,7 @@ class ClosedLoopResult:
                 cols[f"imu{i + 1}_q{c}"] = self.quat_wxyz[:, i, j]
         for j in range(self.l_cmd.shape[1]):
             cols[f"tendon{j + 1}_length"] = self.l_cmd[:, j]
-        for i in range(n):
-            cols[f"target_seg{i + 1}_dx"] = self.q_target[:, i, 0]
-            cols[f"target_seg{i + 1}_dy"] = self.q_target[:, i, 1]
-        for i in range(n):
-            cols[f"gt_seg{i + 1}_dx"] = self.q_true[:, i, 0]
-            cols[f"gt_seg{i + 1}_dy"] = self.q_true[:, i, 1]
-            cols[f"gt_imu{i + 1}_drift"] = self.drift[:, i]
+        cols |= truth_columns(self.q_target, self.q_true, self.drift)
         return pd.DataFrame(cols)
 
     def bending_error_deg(self) -> Array:
@@ -192,10 +201,7 @@ def run_closed_loop(
     window = []
     for k in range(steps):
         t = k * dt
-        q_target = np.zeros((n, 2))
-        for t0, qt in targets:
-            if t >= t0 and t > calibration_s:
-                q_target = np.asarray(qt, float)
+        q_target = target_at(targets, t, n) if t > calibration_s else np.zeros((n, 2))
         q = _advance(p, q, tendons.q_of(l_cmd), t, dt, load, push)
         drift = _drift(p, t, calibration_s, signs)
         quat = _reports(rng, p, robot, q, drift, heading)
