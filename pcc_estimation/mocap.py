@@ -21,7 +21,13 @@ from scipy.spatial.transform import Rotation, Slerp
 from .kinematics import log_so3, quat_wxyz_to_matrix
 from .recording import Recording, RecordingError
 
-__all__ = ["RigidBody", "read_motive_csv", "mocap_columns", "estimate_time_offset"]
+__all__ = [
+    "RigidBody",
+    "read_motive_csv",
+    "mocap_columns",
+    "estimate_time_offset",
+    "resample_track",
+]
 
 Array = NDArray[np.float64]
 # Motive Y-up -> project Z-up: p_W = _Y_UP @ p_motive
@@ -115,26 +121,80 @@ def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody
     return out
 
 
-def _resample(body: RigidBody, t: Array) -> tuple[Array, Array]:
-    """Position (linear) and orientation (slerp) at times t; NaN outside the track, next to an
-    occlusion, or where the track has no valid frame on either side."""
-    ok = np.isfinite(body.quat_wxyz).all(axis=1)
-    p = np.full((len(t), 3), np.nan)
-    q = np.full((len(t), 4), np.nan)
+def resample_track(
+    t_src: Array,
+    t: Array,
+    *,
+    p: Array | None = None,
+    quat_wxyz: Array | None = None,
+    max_gap: float | None = None,
+) -> tuple[Array | None, Array | None]:
+    """A sampled track at other times: positions linearly, orientations by slerp.
+
+    Shared by the Motive CSV and ROS bag imports.
+
+    Parameters
+    ----------
+    t_src : ndarray, shape (m,)
+        Sample times, s, strictly increasing.
+    t : ndarray, shape (k,)
+        Times to evaluate at, s (same clock as ``t_src``).
+    p : ndarray, shape (m, 3), optional
+        Positions, m; a row with a non-finite entry is an invalid sample.
+    quat_wxyz : ndarray, shape (m, 4), optional
+        Orientations, scalar first (conventions.md, "Frames and rotations"), any norm and sign;
+        a row with a non-finite entry is an invalid sample.
+    max_gap : float, optional
+        Longest interval between the two samples around a time that is interpolated, s
+        (default: any).
+
+    Returns
+    -------
+    p : ndarray, shape (k, 3), or None
+        Positions at ``t``, m (None when ``p`` is None).
+    quat_wxyz : ndarray, shape (k, 4), or None
+        Unit orientations at ``t``, ``w >= 0`` (None when ``quat_wxyz`` is None).
+
+    Both are NaN outside the track, between two samples more than ``max_gap`` apart, where the
+    track has fewer than two valid samples, and next to an invalid sample: an occlusion or a
+    skipped bad sample is never bridged (a time exactly at a valid sample keeps it).
+    """
+    t_src = np.asarray(t_src, dtype=float)
+    t = np.asarray(t, dtype=float)
+    ok = np.ones(len(t_src), dtype=bool)
+    if quat_wxyz is not None:
+        ok &= np.isfinite(quat_wxyz).all(axis=1)
+    if p is not None:
+        ok &= np.isfinite(p).all(axis=1)
+    p_out = None if p is None else np.full((len(t), 3), np.nan)
+    q_out = None if quat_wxyz is None else np.full((len(t), 4), np.nan)
     if ok.sum() < 2:
-        return p, q
-    tv = body.t[ok]
+        return p_out, q_out
+    tv = t_src[ok]
     inside = (t >= tv[0]) & (t <= tv[-1])
     # only between two valid samples that were neighbours in the original track (no bridging
     # over an occlusion)
-    idx = np.searchsorted(body.t, t, side="right") - 1
-    idx = np.clip(idx, 0, len(body.t) - 2)
-    both = ok[idx] & ok[idx + 1]
-    use = inside & both
-    for a in range(3):
-        p[use, a] = np.interp(t[use], tv, body.p[ok, a])
-    rots = Rotation.from_quat(body.quat_wxyz[ok], scalar_first=True)
-    q[use] = Slerp(tv, rots)(t[use]).as_quat(canonical=True, scalar_first=True)
+    idx = np.searchsorted(t_src, t, side="right") - 1
+    idx = np.clip(idx, 0, len(t_src) - 2)
+    between = ok[idx] & ok[idx + 1]
+    if max_gap is not None:
+        between &= t_src[idx + 1] - t_src[idx] <= max_gap
+    at_sample = ((t == t_src[idx]) & ok[idx]) | ((t == t_src[idx + 1]) & ok[idx + 1])
+    use = inside & (between | at_sample)
+    if p_out is not None:
+        for a in range(3):
+            p_out[use, a] = np.interp(t[use], tv, p[ok, a])
+    if q_out is not None and use.any():
+        rots = Rotation.from_quat(quat_wxyz[ok], scalar_first=True)
+        q_out[use] = Slerp(tv, rots)(t[use]).as_quat(canonical=True, scalar_first=True)
+    return p_out, q_out
+
+
+def _resample(body: RigidBody, t: Array) -> tuple[Array, Array]:
+    """Position (linear) and orientation (slerp) of a rigid body at times t, see
+    :func:`resample_track`."""
+    p, q = resample_track(body.t, t, p=body.p, quat_wxyz=body.quat_wxyz)
+    assert p is not None and q is not None
     return p, q
 
 
