@@ -14,6 +14,11 @@ TOL_VECTORS = 1e-9
 TOL_JACOBIAN = 1e-7
 #: Noise-free estimation must be exact to this, rad.
 TOL_EXACT = 1e-9
+#: Importers: a value whose stamp lies on the frame grid is reproduced to this (float rounding
+#: only), and interpolation between stamps matches scipy's Slerp / numpy's interp to this.
+TOL_IMPORT = 1e-12
+#: ... and after the round trip through frames.csv (12 significant digits).
+TOL_CSV = 1e-11
 
 #: A copy of ``shared/testvectors/pcc_vectors.json`` ships with the tests so a plain clone can
 #: run them; ``test_kinematics`` checks the copy against the shared original when it is beside us.
