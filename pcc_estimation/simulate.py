@@ -101,6 +101,7 @@ from .kinematics import (
     tendon_lengths,
 )
 from .recording import (
+    BendWindow,
     CalibrationSpec,
     Meta,
     Recording,
@@ -239,6 +240,33 @@ class Scenario:
         Write motion-capture poses ``mc_base`` and ``mc_seg{i}``.
     mocap_occlusion : float
         Fraction of frames blanked (NaN) per mocap body, in [0, 1).
+    board_twist_deg : tuple of float, optional
+        Undeclared board twist ``psi_i`` of every IMU about the backbone, deg: the true mounting
+        is ``Exp(psi_i e_z) R_mount_i`` while the meta declares ``R_mount_i``
+        (conventions.md, "Board twist"). Default: uniform in ``+/- board_twist_max_deg``.
+    board_twist_max_deg : float
+        Bound of the random board twists when ``board_twist_deg`` is not given, deg.
+    torsion_deg : float
+        Bound of each segment's time-varying torsion ``tau_i(t)``, deg (smooth band-limited,
+        zero until the main motion starts, ramped in).
+    torsion_bandwidth_hz : float
+        Highest frequency of the torsion, Hz.
+    heading_disturbance_deg : float
+        Bound of a heading disturbance ``h(t)`` common to every IMU (a magnetic disturbance that
+        moves all fused headings together), deg; smooth, zero until the main motion starts.
+    heading_bandwidth_hz : float
+        Highest frequency of the heading disturbance, Hz.
+    imu_skew : float
+        Delay between reading one IMU and the next within a frame, s (a shared I2C bus):
+        IMU i reports the robot at ``t + (i - 1) imu_skew``.
+    calibration_bend_planes_deg : tuple of float
+        One calibration bend window per entry after the straight window: every segment bends in
+        the plane at this azimuth of its own base frame (``bend_amplitude_deg sin(2 pi u)``, one
+        cycle over ``bend_duration``), declared in the meta's ``calibration.bends``.
+    bend_duration : float
+        Length of each calibration bend window, s.
+    bend_amplitude_deg : float
+        Largest bending angle of the calibration bends, deg.
     seed : int
         Seed of ``numpy.random.default_rng``.
     """
@@ -276,6 +304,16 @@ class Scenario:
     tendon_noise: float = 0.0002
     mocap: bool = True
     mocap_occlusion: float = 0.0
+    board_twist_deg: tuple[float, ...] | None = None
+    board_twist_max_deg: float = 0.0
+    torsion_deg: float = 0.0
+    torsion_bandwidth_hz: float = 0.1
+    heading_disturbance_deg: float = 0.0
+    heading_bandwidth_hz: float = 0.05
+    imu_skew: float = 0.0
+    calibration_bend_planes_deg: tuple[float, ...] = ()
+    bend_duration: float = 6.0
+    bend_amplitude_deg: float = 30.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -290,7 +328,15 @@ class Scenario:
             put("lengths", tuple(float(v) for v in self.lengths))
             if len(self.lengths) != n or any(not v > 0 for v in self.lengths):
                 raise ValueError(f"lengths must be {n} positive numbers (m), got {self.lengths}")
-        for key in ("rate_hz", "motion_bandwidth_hz", "max_bend_deg", "tendon_radius"):
+        for key in (
+            "rate_hz",
+            "motion_bandwidth_hz",
+            "max_bend_deg",
+            "tendon_radius",
+            "torsion_bandwidth_hz",
+            "heading_bandwidth_hz",
+            "bend_duration",
+        ):
             if not getattr(self, key) > 0:
                 raise ValueError(f"{key} must be positive, got {getattr(self, key)!r}")
         if not self.straight_until >= 0:
@@ -336,6 +382,11 @@ class Scenario:
             "mag_noise",
             "mag_dropout",
             "tendon_noise",
+            "board_twist_max_deg",
+            "torsion_deg",
+            "heading_disturbance_deg",
+            "imu_skew",
+            "bend_amplitude_deg",
         ):
             if not getattr(self, key) >= 0:
                 raise ValueError(f"{key} must be >= 0, got {getattr(self, key)!r}")
@@ -353,6 +404,18 @@ class Scenario:
         if self.random_jumps < 0 or int(self.random_jumps) != self.random_jumps:
             raise ValueError(f"random_jumps must be an integer >= 0, got {self.random_jumps!r}")
         put("random_jumps", int(self.random_jumps))
+        if self.board_twist_deg is not None:
+            put("board_twist_deg", tuple(float(v) for v in self.board_twist_deg))
+            if len(self.board_twist_deg) != n:
+                raise ValueError(f"board_twist_deg must have {n} values (deg)")
+        put(
+            "calibration_bend_planes_deg", tuple(float(v) for v in self.calibration_bend_planes_deg)
+        )
+        if not self.duration > self.motion_start:
+            raise ValueError(
+                f"duration ({self.duration} s) must be longer than the calibration windows "
+                f"({self.motion_start} s)"
+            )
         if not 0 <= self.mocap_occlusion < 1:
             raise ValueError(f"mocap_occlusion must be in [0, 1), got {self.mocap_occlusion!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
@@ -366,6 +429,20 @@ class Scenario:
         if self.lengths is None:
             return np.full(self.n_segments, DEFAULT_TOTAL_LENGTH / self.n_segments)
         return np.array(self.lengths, dtype=float)
+
+    @property
+    def motion_start(self) -> float:
+        """End of the calibration windows (straight, then bends): the main motion starts here, s."""
+        return self.straight_until + len(self.calibration_bend_planes_deg) * self.bend_duration
+
+    @property
+    def bend_windows(self) -> tuple[BendWindow, ...]:
+        """The calibration bend windows ``(start, end, plane_deg)`` of the meta."""
+        t0, d = self.straight_until, self.bend_duration
+        return tuple(
+            BendWindow(t0 + k * d, t0 + (k + 1) * d, p)
+            for k, p in enumerate(self.calibration_bend_planes_deg)
+        )
 
     @property
     def n_frames(self) -> int:
@@ -420,7 +497,7 @@ def _min_jerk(u: Array) -> Array:
 
 def _held_poses(sc: Scenario, t: Array, poses: Array) -> Array:
     """Schedule of held poses (K, n, 2) with min-jerk transitions, shape (frames, n, 2)."""
-    tau = t - sc.straight_until
+    tau = t - sc.motion_start
     period = sc.hold + sc.transition
     k = np.floor(np.maximum(tau, 0.0) / period).astype(int)
     if sc.transition > 0:
@@ -436,34 +513,72 @@ def _held_poses(sc: Scenario, t: Array, poses: Array) -> Array:
 
 
 def _motion(sc: Scenario, t: Array, rng: np.random.Generator) -> Array:
-    """Configuration ``q(t)``, shape (frames, n, 2), rad; exactly 0 for ``t <= straight_until``."""
+    """Configuration ``q(t)``, shape (frames, n, 2), rad; exactly 0 for ``t <= straight_until``.
+
+    The calibration bends (if any) fill ``straight_until < t <= motion_start``; the main motion
+    starts from straight at ``motion_start``. The random draws do not depend on ``t``, so calls
+    with different time grids describe the same motion (used for the IMU read skew).
+    """
     n = sc.n_segments
     max_bend = math.radians(sc.max_bend_deg)
     if sc.motion == "static":
         poses = sc.poses if sc.poses is not None else table_one_poses(n)
-        return _held_poses(sc, t, np.array(poses, dtype=float).reshape(-1, n, 2))
-    if sc.motion == "random":
-        count = int(math.ceil((sc.duration - sc.straight_until) / (sc.hold + sc.transition))) + 1
+        q = _held_poses(sc, t, np.array(poses, dtype=float).reshape(-1, n, 2))
+    elif sc.motion == "random":
+        count = int(math.ceil((sc.duration - sc.motion_start) / (sc.hold + sc.transition))) + 1
         radius = max_bend * np.sqrt(rng.random((count, n)))
         azimuth = rng.uniform(-math.pi, math.pi, (count, n))
         poses = np.stack([radius * np.cos(azimuth), radius * np.sin(azimuth)], axis=-1)
-        return _held_poses(sc, t, poses)
-    # dynamic: sum of sinusoids, std ~ max_bend / 2 per component, smoothly saturated.
-    shape = (n, 2, _N_SINES)
-    freq = rng.uniform(0.1, 1.0, shape) * sc.motion_bandwidth_hz
-    phase = rng.uniform(-math.pi, math.pi, shape)
-    amp = rng.normal(0.0, 1.0, shape)
-    amp /= np.sqrt((amp**2).sum(axis=-1, keepdims=True) / 2.0)  # unit std per component
-    tau = t - sc.straight_until
-    arg = 2.0 * math.pi * freq[None] * tau[:, None, None, None] + phase[None]
-    x = 0.5 * max_bend * np.einsum("fnak,nak->fna", np.sin(arg), amp)
-    ratio = np.linalg.norm(x, axis=-1, keepdims=True) / max_bend
-    safe = np.maximum(ratio, 1e-12)
-    gain = np.where(ratio < 1e-8, 1.0, np.tanh(safe) / safe)  # |gain x| < max_bend, smooth
-    ramp = _min_jerk(tau / sc.transition) if sc.transition > 0 else (tau > 0).astype(float)
-    q = ramp[:, None, None] * gain * x
-    q[tau <= 0] = 0.0
+        q = _held_poses(sc, t, poses)
+    else:
+        # dynamic: sum of sinusoids, std ~ max_bend / 2 per component, smoothly saturated.
+        shape = (n, 2, _N_SINES)
+        freq = rng.uniform(0.1, 1.0, shape) * sc.motion_bandwidth_hz
+        phase = rng.uniform(-math.pi, math.pi, shape)
+        amp = rng.normal(0.0, 1.0, shape)
+        amp /= np.sqrt((amp**2).sum(axis=-1, keepdims=True) / 2.0)  # unit std per component
+        tau = t - sc.motion_start
+        arg = 2.0 * math.pi * freq[None] * tau[:, None, None, None] + phase[None]
+        x = 0.5 * max_bend * np.einsum("fnak,nak->fna", np.sin(arg), amp)
+        ratio = np.linalg.norm(x, axis=-1, keepdims=True) / max_bend
+        safe = np.maximum(ratio, 1e-12)
+        gain = np.where(ratio < 1e-8, 1.0, np.tanh(safe) / safe)  # |gain x| < max_bend, smooth
+        ramp = _min_jerk(tau / sc.transition) if sc.transition > 0 else (tau > 0).astype(float)
+        q = ramp[:, None, None] * gain * x
+        q[tau <= 0] = 0.0
+    amp_bend = math.radians(sc.bend_amplitude_deg)
+    for w in sc.bend_windows:
+        inside = (t > w.start) & (t <= w.end)
+        b = amp_bend * np.sin(2.0 * math.pi * (t[inside] - w.start) / (w.end - w.start))
+        p = math.radians(w.plane_deg)
+        q[inside] = (b[:, None] * np.array([math.cos(p), math.sin(p)]))[:, None, :]
     return q
+
+
+def _smooth_signal(
+    sc: Scenario,
+    t: Array,
+    rng: np.random.Generator,
+    shape: tuple[int, ...],
+    bound: float,
+    bandwidth_hz: float,
+) -> Array:
+    """Smooth band-limited random signal, shape (frames, *shape), ``|x| <= bound``.
+
+    A sum of ``_N_SINES`` sinusoids (frequencies in ``[0.1, 1] * bandwidth_hz``) scaled by the sum
+    of their amplitudes, so ``bound`` is a hard bound; zero until ``motion_start``, then ramped
+    in over ``transition`` (min-jerk). The draws do not depend on ``t``.
+    """
+    full = shape + (_N_SINES,)
+    freq = rng.uniform(0.1, 1.0, full) * bandwidth_hz
+    phase = rng.uniform(-math.pi, math.pi, full)
+    amp = rng.uniform(0.2, 1.0, full)
+    amp /= amp.sum(axis=-1, keepdims=True)
+    tau = t - sc.motion_start
+    arg = 2.0 * math.pi * freq[None] * tau.reshape((-1,) + (1,) * len(full)) + phase[None]
+    x = bound * np.einsum("f...k,...k->f...", np.sin(arg), amp)
+    ramp = _min_jerk(tau / sc.transition) if sc.transition > 0 else (tau > 0).astype(float)
+    return ramp.reshape((-1,) + (1,) * len(shape)) * x
 
 
 def _drift(
@@ -575,14 +690,48 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
         rng_raw,
         rng_tendon,
         rng_mocap,
-    ) = np.random.default_rng(sc.seed).spawn(8)
+        rng_twist,
+        rng_torsion,
+        rng_disturbance,
+    ) = np.random.default_rng(sc.seed).spawn(11)  # new streams go last: old ones stay put
 
-    q = _motion(sc, t, rng_motion)  # (N, n, 2)
+    # IMU k (0-based) is read at t + k * imu_skew; one call keeps the motion's draws shared.
+    t_read = t[:, None] + sc.imu_skew * np.arange(n)[None, :]  # (N, n)
+    t_all = np.concatenate([t, t_read[:, 1:].T.ravel()])
+    q_all = _motion(sc, t_all, rng_motion)
+    q = q_all[:N]  # (N, n, 2), the truth at the frame time
+    q_read = [q] + [q_all[N * k : N * (k + 1)] for k in range(1, n)]
     theta, jumps, ramp_signs = _drift(sc, t, rng_drift)  # (N, n)
     heading = rng_heading.uniform(-math.pi, math.pi, n)
+    if sc.board_twist_deg is not None:
+        twist = np.radians(np.array(sc.board_twist_deg, dtype=float))
+    else:
+        twist = np.radians(rng_twist.uniform(-sc.board_twist_max_deg, sc.board_twist_max_deg, n))
+    torsion_all = _smooth_signal(
+        sc, t_all, rng_torsion, (n,), math.radians(sc.torsion_deg), sc.torsion_bandwidth_hz
+    )
+    torsion = torsion_all[:N]  # (N, n) per segment, rad
+    disturbance = _smooth_signal(
+        sc,
+        t,
+        rng_disturbance,
+        (),
+        math.radians(sc.heading_disturbance_deg),
+        sc.heading_bandwidth_hz,
+    )  # (N,), common to every IMU
+    theta = theta + disturbance[:, None]
+
+    # True IMU orientations: PCC backbone, then the material's twist about the tangent at the
+    # IMU (torsion accumulated from the base, plus the undeclared board twist), then the
+    # declared mounting. The backbone itself stays exactly PCC with q, so gt q is the shape.
+    R_W_imu = np.empty((N, n, 3, 3))
+    for k in range(n):
+        tors = torsion_all[:N] if k == 0 else torsion_all[N * k : N * (k + 1)]
+        material = tors[:, :k].sum(axis=1) + imu_s[k] * tors[:, k]  # (N,)
+        R_pcc = imu_orientations(q_read[k], R_W_0, imu_s)[:, k]
+        R_W_imu[:, k] = R_pcc @ (drift_rotation(material + twist[k]) @ R_mount[k])
 
     # Reported orientations R_report = H^T Exp(theta e_z) R_W_imu Exp(noise).
-    R_W_imu = imu_orientations(q, R_W_0, imu_s, R_mount)  # (N, n, 3, 3)
     R_rep = drift_rotation(-heading) @ drift_rotation(theta) @ R_W_imu
     if sc.noise_deg > 0:
         R_rep = R_rep @ _random_rotations(rng_noise, (N, n), sc.noise_deg)
@@ -634,7 +783,10 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
             blocks.append(lens)
 
     if sc.mocap:
-        R_mc = pose.R_W_i @ _random_rotations(rng_mocap, (N, n + 1), MOCAP_ROT_NOISE_DEG)
+        # A rigid body on segment tip b turns with the material there (accumulated torsion).
+        cum = np.concatenate([np.zeros((N, 1)), np.cumsum(torsion, axis=1)], axis=1)
+        R_body = pose.R_W_i if sc.torsion_deg == 0 else pose.R_W_i @ drift_rotation(cum)
+        R_mc = R_body @ _random_rotations(rng_mocap, (N, n + 1), MOCAP_ROT_NOISE_DEG)
         p_mc = pose.p_W_i + rng_mocap.normal(0.0, MOCAP_POS_NOISE, (N, n + 1, 3))
         mc = np.concatenate([p_mc, matrix_to_quat_wxyz(R_mc)], axis=-1)  # (N, n + 1, 7)
         if sc.mocap_occlusion > 0:
@@ -649,6 +801,15 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
         blocks.append(q[:, i])
     names += [f"gt_imu{i + 1}_drift" for i in range(n)]
     blocks.append(theta)
+    if sc.board_twist_deg is not None or sc.board_twist_max_deg > 0:
+        names += [f"gt_imu{i + 1}_twist" for i in range(n)]
+        blocks.append(np.broadcast_to(twist, (N, n)))
+    if sc.torsion_deg > 0:
+        names += [f"gt_seg{i + 1}_torsion" for i in range(n)]
+        blocks.append(torsion)
+    if sc.heading_disturbance_deg > 0:
+        names.append("gt_heading_disturbance")
+        blocks.append(disturbance[:, None])
 
     frames = pd.DataFrame(np.concatenate(blocks, axis=1), columns=names)
 
@@ -663,13 +824,14 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
         "gyro_bias_rad_s": gyro_bias.tolist(),
         "drift_ramp_signs": ramp_signs.tolist(),
         "jumps": [asdict(j) for j in jumps],
+        "board_twist_rad": twist.tolist(),
         "magnetic_field_W_uT": _magnetic_field().tolist(),
         "mag_dropout_value": 0.0,
     }
     meta = Meta(
         rate_hz=float(sc.rate_hz),
         robot=RobotSpec(segments, sc.base_orientation_wxyz),
-        calibration=CalibrationSpec(straight_until=float(sc.straight_until)),
+        calibration=CalibrationSpec(straight_until=float(sc.straight_until), bends=sc.bend_windows),
         name=sc.name,
         extra={"simulation": _jsonable(sim_info)},
     )
@@ -769,6 +931,24 @@ SCENARIOS: dict[str, Scenario] = {
         imu_s=(0.5, 0.5),
         imu_mount_wxyz=(_z_quat(14.0), _z_quat(-11.0)),
         seed=5,
+    ),
+    # A real lab's arm (issue 7): boards glued with 13 and -15 deg of undeclared twist, +/-3 deg
+    # torsion per segment, a 6 deg heading disturbance common to both IMUs, IMUs read 2 ms
+    # apart, random 3D poses, 1 deg/min drift and a 20 deg jump; two calibration bends (x-z,
+    # then y-z plane, 6 s each) declared in the meta. 3001 frames.
+    "twisted-arm": Scenario(
+        name="twisted-arm",
+        duration=150.0,
+        motion="random",
+        hold=8.0,
+        max_bend_deg=35.0,
+        board_twist_deg=(13.0, -15.0),
+        torsion_deg=3.0,
+        heading_disturbance_deg=6.0,
+        imu_skew=0.002,
+        calibration_bend_planes_deg=(0.0, 90.0),
+        jumps=(DriftJump(t=90.0, imu=2, angle_deg=20.0),),
+        seed=7,
     ),
 }
 
