@@ -7,20 +7,105 @@ north as that sensor sees it); the left alignment
     A_i = R_W_0 R_mount_i mean(R~_i)^T
 
 maps every later report into W: ``R~_W_imu_i(t) = A_i R~_i(t)``.
+
+The straight window cannot see a board twisted about the backbone (conventions.md, "Board
+twist"): there a twist equals a heading offset, which ``A_i`` absorbs. Two more kinds of window
+make the mounting observable, and :func:`calibrate` uses whichever the meta declares:
+
+``calibration.bends`` (:func:`estimate_twist_from_bends`)
+    Every segment bends only in a known plane of its own base frame. A board twisted by
+    ``psi_i`` sees the bend rotated by ``-psi_i``; base to tip, the twist that puts every bend
+    frame back into its plane is the estimate (mod 180 deg: a bend of either sign fits the plane,
+    so the twist nearest the declared mounting is taken, i.e. ``|psi_i| < 90 deg``).
+``calibration.mocap_until`` (:func:`estimate_mounting_from_mocap`)
+    The ``mc_seg{i}`` tip bodies give the true segment frames; each IMU's full mounting
+    ``R_mount_i`` and its alignment ``A_i`` solve ``R~_i = A_i^T R_W_Si R_mount_i`` in least
+    squares (alternating chordal means).
+
+Either way the mounting is replaced by the estimate and ``A_i`` recomputed with it, and every
+estimate carries a standard deviation.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
-from .kinematics import quat_wxyz_to_matrix
+from .kinematics import (
+    drift_rotation,
+    log_so3,
+    matrix_to_quat_wxyz,
+    quat_wxyz_to_matrix,
+    rotation_to_q,
+    segment_rotation,
+)
 from .recording import Recording, RecordingError, RobotSpec
 
-__all__ = ["Calibration", "calibrate", "calibrate_window", "mean_rotation", "orientation_sigma"]
+__all__ = [
+    "Calibration",
+    "MountingEstimate",
+    "calibrate",
+    "calibrate_window",
+    "estimate_mounting_from_mocap",
+    "estimate_twist_from_bends",
+    "mean_rotation",
+    "orientation_covariance",
+    "orientation_sigma",
+    "with_mountings",
+]
+
+CALIBRATION_METHODS = ("auto", "straight", "bends", "mocap")
+# Default torsion allowance (std about the backbone tangent, deg per segment) of the
+# probabilistic drift-aware estimators (graph, smoother, EKF); see orientation_covariance. Real
+# soft segments twist a few degrees, but every degree of allowance also hides drift where the
+# drift looks like torsion (a vertical arm near straight): measured on the comparison suite,
+# 1 deg cost the EKF up to 0.08 % of the length on torsion-free recordings and gained 0.1 % on
+# the twisted-arm preset; 0.25 deg keeps every torsion-free figure within 0.01 %.
+TORSION_DEG = 0.25
+# The closed form's dead band (ClosedFormParams.torsion_deg), deg: the drift moves only by what
+# exceeds this much torsion per unit of observability. It also stops noise at poorly observable
+# poses from walking the drift (horizontal base: 2.5 % -> 0.8 % mean tip error).
+CLOSED_FORM_TORSION_DEG = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class MountingEstimate:
+    """Board mountings estimated beyond the straight window, with uncertainties.
+
+    Attributes
+    ----------
+    method : {"bends", "mocap"}
+        Which windows they come from.
+    R_mount : ndarray, shape (n, 3, 3)
+        Estimated mountings ``R_Si_imu``.
+    twist : ndarray, shape (n,)
+        Twist about the backbone relative to the declared mounting, rad:
+        ``R_mount_i = Exp(twist_i e_z) R_mount_declared_i`` for ``"bends"``; for ``"mocap"``
+        the z component of ``Log(R_mount_i R_mount_declared_i^T)``.
+    twist_std : ndarray, shape (n,)
+        Standard deviation of ``twist``, rad (from the residual scatter, with the effective
+        number of independent frames from its lag-1 autocorrelation).
+    rotation_std : ndarray, shape (n, 3)
+        ``"mocap"``: per-axis std of the full mounting, rad (``"bends"``: NaN but the z axis).
+    frames : ndarray of int, shape (n,)
+        Frames used per IMU.
+    residual_deg : ndarray, shape (n,)
+        RMS residual at the solution, deg (out-of-plane bend for ``"bends"``, orientation for
+        ``"mocap"``): a quality figure.
+    """
+
+    method: str
+    R_mount: NDArray[np.float64]
+    twist: NDArray[np.float64]
+    twist_std: NDArray[np.float64]
+    rotation_std: NDArray[np.float64]
+    frames: NDArray[np.int_]
+    residual_deg: NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,6 +138,7 @@ class Calibration:
     A: NDArray[np.float64]
     spread_deg: NDArray[np.float64]
     frames: int
+    mounting: MountingEstimate | None = None  # set when the mounting was estimated, not declared
 
     @property
     def n(self) -> int:
@@ -87,6 +173,39 @@ def orientation_sigma(
         return np.full(calibration.n, np.radians(sigma_deg))
     per_axis = calibration.spread_deg / np.sqrt(3.0)
     return np.radians(np.maximum(per_axis, min_deg))
+
+
+def orientation_covariance(
+    calibration: Calibration, sigma: ArrayLike, torsion_deg: float = 0.0
+) -> NDArray[np.float64]:
+    """Per-IMU covariance of the orientation residual, IMU frame, rad^2, shape (n, 3, 3).
+
+    ``sigma_i^2 I`` (sensor noise per axis) plus a torsion allowance along the backbone
+    tangent at the IMU, ``a_i = R_mount_i^T e_z``: PCC has no torsion, but a real segment twists
+    a few degrees, which an IMU reads as a rotation about ``a_i`` and a drift-aware estimator
+    would otherwise book as drift. IMU i sees the torsion of every segment below it and the
+    fraction ``s_i`` of its own, taken as independent with std ``torsion_deg`` each:
+    variance ``(i - 1 + s_i^2) torsion^2`` (0-based ``i`` counts the segments below).
+
+    Parameters
+    ----------
+    calibration : Calibration
+    sigma : array_like, shape (n,)
+        Orientation noise per axis, rad.
+    torsion_deg : float
+        Torsion allowance per segment, deg (std).
+
+    Returns
+    -------
+    ndarray, shape (n, 3, 3)
+    """
+    sigma = np.asarray(sigma, dtype=float)
+    n = calibration.n
+    a = np.swapaxes(calibration.R_mount, -1, -2)[:, :, 2]  # R_mount^T e_z, (n, 3)
+    tors = math.radians(torsion_deg) ** 2 * (np.arange(n) + calibration.imu_s**2)
+    return sigma[:, None, None] ** 2 * np.eye(3) + tors[:, None, None] * (
+        a[:, :, None] * a[:, None, :]
+    )
 
 
 def mean_rotation(R: ArrayLike) -> tuple[NDArray[np.float64], float]:
@@ -149,34 +268,302 @@ def calibrate_window(
     )
 
 
-def calibrate(recording: Recording, *, use_mocap_base: bool = False) -> Calibration:
-    """Calibrate a recording from its straight window (``calibration.straight_until``).
+def _mocap_base(recording: Recording, mask: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Mean ``mc_base`` orientation over ``mask``, (3, 3); a one-line error if there is none."""
+    pose = recording.mc_pose("base")
+    if pose is None:
+        raise RecordingError(
+            f"{recording.source}: --mocap-base needs mc_base_qw..qz columns, none found"
+        )
+    q = pose[1][mask]
+    q = q[np.isfinite(q).all(axis=1)]
+    if len(q) == 0:
+        raise RecordingError(
+            f"{recording.source}: column mc_base_qw: no valid motion-capture base pose "
+            "in the calibration window"
+        )
+    return mean_rotation(quat_wxyz_to_matrix(q))[0]
+
+
+def with_mountings(robot: RobotSpec, R_mount: ArrayLike) -> RobotSpec:
+    """A copy of ``robot`` with the board mountings replaced, shape (n, 3, 3) in."""
+    quats = matrix_to_quat_wxyz(np.asarray(R_mount, dtype=float))
+    quats = quats * np.where(quats[:, :1] < 0, -1.0, 1.0)  # canonical, w >= 0, for the meta
+    segments = tuple(
+        replace(seg, imu_mount_wxyz=tuple(float(v) for v in quats[i]))
+        for i, seg in enumerate(robot.segments)
+    )
+    return replace(robot, segments=segments)
+
+
+def _effective_count(r: NDArray[np.float64]) -> float:
+    """Independent samples in a residual series: ``K (1 - rho) / (1 + rho)``, rho its lag-1
+    autocorrelation (clipped to [0, 0.99]): slowly varying errors (torsion) count once."""
+    k = len(r)
+    if k < 3:
+        return float(k)
+    r = r - r.mean()
+    den = float(r @ r)
+    rho = float(r[:-1] @ r[1:]) / den if den > 0 else 0.0
+    rho = min(max(rho, 0.0), 0.99)
+    return max(1.0, k * (1.0 - rho) / (1.0 + rho))
+
+
+def _bend_residuals(
+    psi: float,
+    R_rep: NDArray[np.float64],
+    mean_rep: NDArray[np.float64],
+    R_W_0: NDArray[np.float64],
+    R_decl: NDArray[np.float64],
+    R_prev: NDArray[np.float64],
+    normal: NDArray[np.float64],
+    s: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Out-of-plane bend (rad) of every frame for a trial twist ``psi``, and the frames' ``M``.
+
+    With the mounting ``Exp(psi e_z) R_decl`` the straight window gives
+    ``A = R_W_0 Exp(psi e_z) R_decl mean^T``; the relative reading
+    ``M = R_prev^T A R~ R_mount^T`` should be ``R(s q)`` with ``q`` in the declared plane
+    (drift negligible in bend windows, recording-format.md), so ``q . n_plane = 0``.
+    """
+    R_m = drift_rotation(psi) @ R_decl
+    A = R_W_0 @ R_m @ mean_rep.T
+    M = np.swapaxes(R_prev, -1, -2) @ (A @ R_rep) @ R_m.T
+    q, _ = rotation_to_q(M, s)
+    return np.einsum("ka,ka->k", q, normal), M
+
+
+def estimate_twist_from_bends(
+    recording: Recording, base: Calibration | None = None
+) -> MountingEstimate:
+    """Board twists from the bend windows (``calibration.bends``), base to tip.
+
+    Segment i's twist ``psi_i`` is the one that makes every bend frame's ``q_i`` (recovered with
+    the trial mounting ``Exp(psi_i e_z) R_mount_i`` and the chain of the segments below it)
+    parallel to its window's plane: a bounded 1-D least-squares fit, first on a 1 deg grid over
+    (-90, 90] deg, then refined. Frames near straight carry no information and weigh nothing
+    (their residual does not depend on ``psi``).
+
+    Parameters
+    ----------
+    recording : Recording
+        With ``calibration.bends`` windows; drift is assumed negligible in them.
+    base : Calibration, optional
+        The straight-window calibration (``R_W_0``, declared mountings); computed if omitted.
+
+    Returns
+    -------
+    MountingEstimate
+        ``method="bends"``; ``twist_std`` from the in-plane fit's residual scatter.
+
+    Raises
+    ------
+    RecordingError
+        No bend windows, or too few valid bent frames in them.
+    """
+    spec = recording.meta.calibration
+    if not spec.bends:
+        raise RecordingError(f"{recording.source}: meta.json declares no calibration.bends")
+    base = calibrate(recording, method="straight") if base is None else base
+    n = base.n
+    t = recording.t
+    inside = np.zeros(len(t), dtype=bool)
+    plane = np.zeros(len(t))
+    for w in spec.bends:
+        m = (t > w.start) & (t <= w.end)
+        inside |= m
+        plane[m] = math.radians(w.plane_deg)
+    use = inside & recording.valid
+    if use.sum() < 10:
+        raise RecordingError(
+            f"{recording.source}: calibration.bends: {int(use.sum())} valid frames in the bend "
+            "windows, need at least 10"
+        )
+    # q must be parallel to (cos, sin) of the plane: its component along the normal is the residual.
+    normal = np.stack([-np.sin(plane[use]), np.cos(plane[use])], axis=-1)
+    R_rep = recording.R_imu()[use]  # (K, n, 3, 3)
+    R_straight = recording.R_imu()[recording.calibration_mask]
+    R_prev = np.broadcast_to(base.R_W_0, (len(R_rep), 3, 3))
+    psi = np.zeros(n)
+    std = np.zeros(n)
+    resid = np.zeros(n)
+    R_mount = base.R_mount.copy()
+    grid = np.radians(np.arange(-89.0, 91.0, 1.0))
+    for i in range(n):
+        mean_rep, _ = mean_rotation(R_straight[:, i])
+        args = (R_rep[:, i], mean_rep, base.R_W_0, base.R_mount[i], R_prev, normal, base.imu_s[i])
+
+        def cost(x: float, args=args) -> float:
+            r, _ = _bend_residuals(x, *args)
+            return float(r @ r)
+
+        costs = np.array([cost(x) for x in grid])
+        k = int(np.argmin(costs))
+        step = grid[1] - grid[0]
+        best = minimize_scalar(
+            cost,
+            bounds=(grid[k] - step, grid[k] + step),
+            method="bounded",
+            options={"xatol": 1e-9},
+        )
+        psi[i] = float(best.x)
+        r, M = _bend_residuals(psi[i], *args)
+        h = 1e-6
+        J = (_bend_residuals(psi[i] + h, *args)[0] - _bend_residuals(psi[i] - h, *args)[0]) / (
+            2 * h
+        )
+        info = float(J @ J)
+        dof = max(len(r) - 1, 1)
+        sigma2 = float(r @ r) / dof
+        std[i] = math.sqrt(sigma2 / info * len(r) / _effective_count(r)) if info > 0 else math.inf
+        resid[i] = math.degrees(math.sqrt(float(r @ r) / len(r)))
+        R_mount[i] = drift_rotation(psi[i]) @ base.R_mount[i]
+        q, _ = rotation_to_q(M, base.imu_s[i])
+        R_prev = R_prev @ segment_rotation(q)
+    rot_std = np.full((n, 3), np.nan)
+    rot_std[:, 2] = std
+    return MountingEstimate(
+        method="bends",
+        R_mount=R_mount,
+        twist=psi,
+        twist_std=std,
+        rotation_std=rot_std,
+        frames=np.full(n, int(use.sum())),
+        residual_deg=resid,
+    )
+
+
+def estimate_mounting_from_mocap(
+    recording: Recording, base: Calibration | None = None, iterations: int = 100
+) -> MountingEstimate:
+    """Full mountings and alignments from motion capture (``calibration.mocap_until``).
+
+    Up to ``mocap_until`` the ``mc_seg{i}`` bodies are the true tip frames ``R_W_i`` (and
+    ``mc_base`` the base, if present). For an IMU at arc fraction ``s_i`` the frame it sits on is
+    ``R_W_{i-1} R(s_i q_i)`` with ``q_i`` the projection of ``R_W_{i-1}^T R_W_i``. The report is
+    ``R~_i = B_i R_W_Si R_mount_i`` with ``B_i = A_i^T``; ``B_i`` and ``R_mount_i`` are found by
+    alternating chordal means from the declared mounting (each step cannot increase the chordal
+    cost). The motion must turn every segment about at least two axes.
+
+    Parameters
+    ----------
+    recording : Recording
+    base : Calibration, optional
+        The straight-window calibration (declared mountings as the start); computed if omitted.
+    iterations : int
+        Most alternations.
+
+    Returns
+    -------
+    MountingEstimate
+        ``method="mocap"``; ``rotation_std`` per axis of the mounting from the residual scatter.
+    """
+    until = recording.meta.calibration.mocap_until
+    if until is None:
+        raise RecordingError(f"{recording.source}: meta.json declares no calibration.mocap_until")
+    base = calibrate(recording, method="straight") if base is None else base
+    n = base.n
+    use = recording.valid & (recording.t <= until)
+    bodies = []
+    for i in range(n + 1):
+        name = "base" if i == 0 else f"seg{i}"
+        pose = recording.mc_pose(name)
+        if pose is None:
+            if i == 0:
+                bodies.append(np.broadcast_to(base.R_W_0, (len(recording), 3, 3)))
+                continue
+            raise RecordingError(
+                f"{recording.source}: calibration.mocap_until needs columns mc_{name}_qw..qz"
+            )
+        R = np.full((len(recording), 3, 3), np.nan)
+        ok = np.isfinite(pose[1]).all(axis=1)
+        R[ok] = quat_wxyz_to_matrix(pose[1][ok])
+        bodies.append(R)
+    R_rep_all = recording.R_imu()
+    R_mount = base.R_mount.copy()
+    twist = np.zeros(n)
+    rot_std = np.zeros((n, 3))
+    frames = np.zeros(n, dtype=int)
+    resid = np.zeros(n)
+    for i in range(n):
+        R_a, R_b = bodies[i], bodies[i + 1]
+        ok = use & np.isfinite(R_a).all(axis=(1, 2)) & np.isfinite(R_b).all(axis=(1, 2))
+        if ok.sum() < 10:
+            raise RecordingError(
+                f"{recording.source}: calibration.mocap_until: {int(ok.sum())} frames with "
+                f"mc_seg{i + 1} (and the body below) visible, need at least 10"
+            )
+        q, _ = rotation_to_q(np.swapaxes(R_a[ok], -1, -2) @ R_b[ok])
+        R_S = R_a[ok] @ segment_rotation(q, base.imu_s[i])  # frame at the IMU, (K, 3, 3)
+        Y = R_rep_all[ok, i]
+        X = base.R_mount[i]
+        for _ in range(iterations):
+            B, _ = mean_rotation(Y @ X.T @ np.swapaxes(R_S, -1, -2))
+            X_new, _ = mean_rotation(np.swapaxes(R_S, -1, -2) @ B.T @ Y)
+            change = np.linalg.norm(log_so3(X_new @ X.T))
+            X = X_new
+            if change < 1e-12:
+                break
+        r = log_so3(np.swapaxes(B @ R_S @ X, -1, -2) @ Y)  # (K, 3), IMU frame
+        # The mounting error is the (right) mean of the residual; its std per axis:
+        rot_std[i] = [
+            math.sqrt(float(r[:, a] @ r[:, a]) / max(len(r) - 1, 1) / _effective_count(r[:, a]))
+            for a in range(3)
+        ]
+        frames[i] = int(ok.sum())
+        resid[i] = math.degrees(math.sqrt(float(np.mean(np.sum(r * r, axis=1)))))
+        R_mount[i] = X
+        twist[i] = float(log_so3(X @ base.R_mount[i].T)[2])
+    return MountingEstimate(
+        method="mocap",
+        R_mount=R_mount,
+        twist=twist,
+        twist_std=rot_std[:, 2].copy(),
+        rotation_std=rot_std,
+        frames=frames,
+        residual_deg=resid,
+    )
+
+
+def calibrate(
+    recording: Recording, *, use_mocap_base: bool = False, method: str = "auto"
+) -> Calibration:
+    """Calibrate a recording as its ``meta.json`` declares.
+
+    The straight window (``calibration.straight_until``) always gives the alignments. With
+    ``method="auto"`` (the default, what ``pcc reprocess`` does) the board mountings are then
+    estimated from ``calibration.mocap_until`` if declared, else from ``calibration.bends`` if
+    declared, and the alignments recomputed with them; otherwise the declared mountings stand.
 
     Parameters
     ----------
     recording : Recording
     use_mocap_base : bool
-        Take ``R_W_0`` from the mean ``mc_base`` orientation over the same window instead of
+        Take ``R_W_0`` from the mean ``mc_base`` orientation over the straight window instead of
         ``meta.json``'s ``base_orientation_wxyz``.
+    method : {"auto", "straight", "bends", "mocap"}
+        ``"straight"``: declared mountings only; ``"bends"``/``"mocap"``: that estimate (an
+        error if the meta does not declare its windows).
 
     Returns
     -------
     Calibration
+        ``mounting`` holds the estimate (None for the declared mountings).
     """
+    if method not in CALIBRATION_METHODS:
+        raise ValueError(f"calibration method must be one of {CALIBRATION_METHODS}, got {method!r}")
     mask = recording.calibration_mask
-    R_W_0 = None
-    if use_mocap_base:
-        pose = recording.mc_pose("base")
-        if pose is None:
-            raise RecordingError(
-                f"{recording.source}: --mocap-base needs mc_base_qw..qz columns, none found"
-            )
-        q = pose[1][mask]
-        q = q[np.isfinite(q).all(axis=1) & (np.linalg.norm(q, axis=1) > 1e-6)]
-        if len(q) == 0:
-            raise RecordingError(
-                f"{recording.source}: column mc_base_qw: no valid motion-capture base pose "
-                "in the calibration window"
-            )
-        R_W_0, _ = mean_rotation(quat_wxyz_to_matrix(q))
-    return calibrate_window(recording.quat_wxyz[mask], recording.robot, R_W_0)
+    R_W_0 = _mocap_base(recording, mask) if use_mocap_base else None
+    base = calibrate_window(recording.quat_wxyz[mask], recording.robot, R_W_0)
+    spec = recording.meta.calibration
+    if method == "auto":
+        method = "mocap" if spec.mocap_until is not None else "bends" if spec.bends else "straight"
+    if method == "straight":
+        return base
+    if method == "mocap":
+        est = estimate_mounting_from_mocap(recording, base)
+    else:
+        est = estimate_twist_from_bends(recording, base)
+    robot = with_mountings(recording.robot, est.R_mount)
+    cal = calibrate_window(recording.quat_wxyz[mask], robot, base.R_W_0)
+    return replace(cal, mounting=est)
