@@ -292,8 +292,9 @@ def frame_orientation_factor(
     R_W_0 : ndarray, shape (3, 3)
     imu_s : ndarray, shape (n,)
     R_mount : ndarray, shape (n, 3, 3)
-    sigmas : ndarray, shape (n,)
-        Orientation noise per IMU (per axis), rad.
+    sigmas : ndarray, shape (n,) or (n, 3, 3)
+        Orientation noise per IMU (per axis), rad, or each IMU's residual covariance, rad^2
+        (e.g. with a torsion allowance, ``calibration.orientation_covariance``).
     """
     n = len(imu_s)
     keys = [q_key(i, k) for i in range(n)] + [drift_key(i, k) for i in range(n)]
@@ -304,7 +305,14 @@ def frame_orientation_factor(
         tuple(float(x) for x in imu_s),
         tuple(np.ascontiguousarray(R, dtype=float) for R in R_mount),
     )
-    noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(np.asarray(sigmas, dtype=float), 3))
+    sigmas = np.asarray(sigmas, dtype=float)
+    if sigmas.ndim == 1:
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(sigmas, 3))
+    else:
+        cov = np.zeros((3 * n, 3 * n))
+        for i in range(n):
+            cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = sigmas[i]
+        noise = gtsam.noiseModel.Gaussian.Covariance(cov)
     return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), fn)
 
 

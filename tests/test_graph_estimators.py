@@ -33,11 +33,12 @@ def test_noise_free_matches_closed_form(rng, name):
     q = 0.6 * np.sin(2 * np.pi * t + rng.uniform(0, 6, (1, n, 2)))
     drift = np.linspace(0, 0.4, frames)[:, None] * np.array([1.0, -0.7])
     rec = make_recording(q, drift, seed=11)
-    params = {"orientation_sigma_deg": 1e-6, "min_orientation_sigma_deg": 1e-9}
+    # No torsion allowance: the exact model, as the closed form without its dead band.
+    params = {"orientation_sigma_deg": 1e-6, "min_orientation_sigma_deg": 1e-9, "torsion_deg": 0}
     if name == "smoother":  # ISAM2 takes one step per update: relinearise and settle each frame
         params |= {"relinearize_threshold": 1e-9, "iterate_above_deg": 0.0, "settle_tol": 1e-10}
     df = make_estimator(name, **params).run(rec)
-    cf = make_estimator("closed-form").run(rec)
+    cf = make_estimator("closed-form", torsion_deg=0).run(rec)
     q_g, d_g = _q_drift(df, n)
     q_c, d_c = _q_drift(cf, n)
     np.testing.assert_allclose(q_g, q_c, atol=1e-6)
@@ -101,7 +102,10 @@ def test_std_is_consistent(name):
     and a drift walk that covers its 0.2 deg/sqrt(min) walk plus 1 deg/min ramp."""
     sc = replace(SCENARIOS["seed-static"], duration=150.0, hold=15.0, random_jumps=1, seed=21)
     rec = simulate_recording(sc)
-    df = make_estimator(name, orientation_sigma_deg=sc.noise_deg, drift_walk_deg=0.05).run(rec)
+    # The model matched to the simulation: its noise, its drift walk, no torsion.
+    df = make_estimator(
+        name, orientation_sigma_deg=sc.noise_deg, drift_walk_deg=0.05, torsion_deg=0
+    ).run(rec)
     nees, (lo, hi) = _nees(rec, df)
     assert lo < nees < hi, (nees, lo, hi)
 
@@ -145,11 +149,15 @@ def acceptance(request):
     out = {}
     for name in ("closed-form", "smoother"):
         out[name] = ev.summarize(ev.frame_errors(rec, make_estimator(name).run(rec)), rec)
+    # The exact per-frame solution, without the dead band that steadies the closed form
+    exact = make_estimator("closed-form", torsion_deg=0).run(rec)
+    out["exact"] = ev.summarize(ev.frame_errors(rec, exact), rec)
     return request.param, out
 
 
 def test_smoother_accuracy(acceptance):
     label, res = acceptance
     assert res["smoother"]["tip_err_pct"] < 0.6, label
-    if label == "horizontal":  # where the closed form breaks down
-        assert res["smoother"]["tip_err_pct"] < 0.5 * res["closed-form"]["tip_err_pct"]
+    if label == "horizontal":  # where a per-frame exact solution breaks down
+        assert res["smoother"]["tip_err_pct"] < 0.5 * res["exact"]["tip_err_pct"]
+        assert res["closed-form"]["tip_err_pct"] < 1.0  # the dead band holds it

@@ -20,7 +20,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from ..calibration import Calibration, orientation_sigma
+from ..calibration import TORSION_DEG, Calibration, orientation_covariance, orientation_sigma
 from ..factors import imu_residual
 from .base import Estimate, Estimator
 
@@ -36,6 +36,9 @@ class EKFParams:
     # IMU orientation noise per axis, deg; None: from the calibration window's scatter.
     orientation_sigma_deg: float | None = None
     min_orientation_sigma_deg: float = 0.1  # deg
+    # Torsion allowance per segment, deg: std about the backbone tangent at each IMU, added to
+    # the measurement noise (PCC has no torsion; what it cannot explain must not become drift).
+    torsion_deg: float = TORSION_DEG
     q_walk: float = 0.5  # random walk of q, rad/sqrt(s)
     drift_walk_deg: float = 0.1  # random walk of each drift, deg/sqrt(s)
     prior_q_sigma_deg: float = 0.5  # at calibration, deg
@@ -88,7 +91,7 @@ class EKFEstimator(Estimator):
         p = self.params
         n = calibration.n
         sig = orientation_sigma(calibration, p.orientation_sigma_deg, p.min_orientation_sigma_deg)
-        self._R_blocks = [np.eye(3) * s * s for s in sig]
+        self._R_blocks = list(orientation_covariance(calibration, sig, p.torsion_deg))
         self._gate = float(chi2.ppf(p.gate_probability, 3))
         self._kf = ExtendedKalmanFilter(dim_x=3 * n, dim_z=3)
         P0 = np.diag(

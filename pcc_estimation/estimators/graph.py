@@ -24,7 +24,13 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import factors as F
-from ..calibration import Calibration, calibrate, orientation_sigma
+from ..calibration import (
+    TORSION_DEG,
+    Calibration,
+    calibrate,
+    orientation_covariance,
+    orientation_sigma,
+)
 from ..recording import Recording
 from .base import Estimate, Estimator, frames_of
 
@@ -41,6 +47,10 @@ class GraphParams:
     # (RMS angle / sqrt(3)), floored at min_orientation_sigma_deg.
     orientation_sigma_deg: float | None = None
     min_orientation_sigma_deg: float = 0.1  # deg
+    # Torsion allowance per segment, deg (std about the backbone tangent at each IMU, added to
+    # the orientation noise): PCC has no torsion, real segments twist a little, and what the
+    # model cannot explain must not all become drift. 0 turns it off.
+    torsion_deg: float = TORSION_DEG
     # Random walk of q: per-frame sigma = q_walk * sqrt(dt), rad/sqrt(s).
     q_walk: float = 0.5
     # Random walk of each drift angle: per-frame sigma = drift_walk_deg * sqrt(dt), deg/sqrt(s).
@@ -63,6 +73,13 @@ class GraphParams:
         return orientation_sigma(
             calibration, self.orientation_sigma_deg, self.min_orientation_sigma_deg
         )
+
+    def orientation_noise(self, calibration: Calibration) -> Array:
+        """Per-IMU residual sigmas (n,) or, with a torsion allowance, covariances (n, 3, 3)."""
+        sigma = self.orientation_sigma(calibration)
+        if self.torsion_deg == 0:
+            return sigma
+        return orientation_covariance(calibration, sigma, self.torsion_deg)
 
 
 @dataclass(frozen=True)
@@ -110,7 +127,7 @@ class _FactorGraphBase(Estimator):
     Params: ClassVar[type] = GraphParams
 
     def _initial_state(self, calibration: Calibration) -> GraphState:
-        self._sigma = self.params.orientation_sigma(calibration)
+        self._sigma = self.params.orientation_noise(calibration)
         n = calibration.n
         return GraphState(-1, math.nan, gtsam.Values(), (), np.zeros((n, 2)), np.zeros(n))
 
