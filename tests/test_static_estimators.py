@@ -90,7 +90,7 @@ def test_chain_noise_free_exact(rng, n):
     rec = make_recording(q, drift, R_W_0=R0, imu_s=s, mount_wxyz=mount, seed=n)
     gt_q, gt_drift = rec.gt_q(), rec.gt_drift()
     # exact data: no need to hold the drift where it is poorly observable
-    cf = make_estimator("closed-form", min_observability=0.0).run(rec)
+    cf = make_estimator("closed-form", min_observability=0.0, torsion_deg=0).run(rec)
     observable = (cf[[f"imu{i}_observability" for i in range(1, n + 1)]] > 0.05).all(axis=1)
     for name, df in (("closed-form", cf), ("reference", make_estimator("reference").run(rec))):
         q_hat = df[[f"seg{i}_d{a}" for i in range(1, n + 1) for a in "xy"]].to_numpy()
@@ -144,7 +144,7 @@ def test_root_continuity_through_large_drift(rng):
     q = np.tile([[0.4, 0.2]], (frames, 1, 1)) * np.linspace(0.2, 1, frames)[:, None, None]
     drift = np.linspace(0, np.radians(170), frames)[:, None]
     rec = make_recording(q, drift, seed=6)
-    df = make_estimator("closed-form").run(rec)
+    df = make_estimator("closed-form", torsion_deg=0).run(rec)
     np.testing.assert_allclose(df["imu1_drift"], rec.gt_drift()[:, 0], atol=1e-9)
 
 

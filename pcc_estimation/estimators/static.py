@@ -11,12 +11,12 @@ and each estimator solves this one 3x3 equation for ``q_i`` (and the drift ``the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..calibration import Calibration, calibrate
+from ..calibration import CLOSED_FORM_TORSION_DEG, Calibration, calibrate
 from ..kinematics import (
     rotation_to_q,
     segment_pose_single,
@@ -90,6 +90,10 @@ class ChainState:
 
     q: Array  # (n, 2), rad
     drift: Array  # (n,), rad
+    # Closed form only: which root each IMU follows (+1: atan2(B, A) + arccos, -1: minus, 0: not
+    # chosen yet) and whether its drift is held (unobservable), for the hysteresis.
+    branch: Array | None = None  # (n,)
+    held: Array | None = None  # (n,), 0/1
 
 
 class _ChainEstimator(Estimator):
@@ -125,15 +129,22 @@ class _ChainEstimator(Estimator):
         diag: dict[str, float] = {}
         R_prev = cal.R_W_0
         p = np.zeros(3)
+        # The closed form updates branch/held per IMU: it writes into these copies, which become
+        # the new state (the old state is never changed).
+        work = replace(
+            state,
+            branch=None if state.branch is None else state.branch.copy(),
+            held=None if state.held is None else state.held.copy(),
+        )
         for i in range(n):
             M = R_prev.T @ R_W_imu[i] @ cal.R_mount[i].T
             g = R_prev[2, :]  # R_prev^T e_z
-            q[i], drift[i], d = self._solve(M, g, float(cal.imu_s[i]), i, state)
+            q[i], drift[i], d = self._solve(M, g, float(cal.imu_s[i]), i, work)
             diag.update(d)
             R_i, t_i = segment_pose_single(float(q[i, 0]), float(q[i, 1]), float(cal.lengths[i]))
             p = p + R_prev @ t_i
             R_prev = R_prev @ R_i
-        new = ChainState(q, drift)
+        new = ChainState(q, drift, work.branch, work.held)
         return new, Estimate(t, q, drift, p, diagnostics=diag)
 
 
@@ -187,6 +198,10 @@ class ReferenceParams:
     # direction the reading does not determine (drift where it looks like bending) is not
     # stepped along, instead of diverging on noise.
     rcond: float = 1e-2
+    # Torsion allowance, deg: as the closed form's (a dead band on the drift's change from the
+    # previous frame, scaled by the reading's observability). 0, the default, is the seed's
+    # Algorithm 1 as printed: every frame solved afresh, nothing carried over.
+    torsion_deg: float = 0.0
 
 
 def _seg_rotation_and_jacobian(dx: float, dy: float, s: float) -> tuple[Array, Array, Array]:
@@ -379,6 +394,13 @@ class ReferenceEstimator(_ChainEstimator):
 
     def _solve(self, M, g, s, i, state):
         q, th, it, res, ok = reference_solve(M, g, s, self.params)
+        if self.params.torsion_deg > 0:
+            prev = float(state.drift[i])
+            d = (th - prev + math.pi) % (2.0 * math.pi) - math.pi
+            _, _, obs = closed_form_roots(M, g)
+            band = math.radians(self.params.torsion_deg) / max(float(obs), 0.05)
+            th = prev if abs(d) <= band else prev + (d - band if d > 0 else d + band)
+            q = np.array(rotation_to_q(remove_drift(M, g, th), s)[0])
         k = f"seg{i + 1}_"
         return q, th, {k + "iterations": it, k + "residual": res, k + "converged": float(ok)}
 
@@ -440,42 +462,68 @@ def remove_drift(M: Array, g: Array, theta: Array) -> Array:
 class ClosedFormParams:
     """Parameters of the closed-form estimator."""
 
-    # Below this observability (hypot(A, B) / 2, dimensionless in [0, 1]) the drift of that IMU is
-    # not re-estimated in this frame: the previous estimate is held (reported as imu{i}_held).
-    # At 0.3 deg orientation noise, 0.05 bounds the per-frame drift noise near 0.1 rad.
+    # Observability is hypot(A, B) / 2, dimensionless in [0, 1]. Below min_observability the
+    # drift of that IMU is not re-estimated: the previous estimate is held (imu{i}_held), and it
+    # is re-estimated again only once observability exceeds resume_observability (hysteresis,
+    # so a pose near the threshold does not toggle between held and solved on noise). At
+    # 0.3 deg orientation noise, 0.05 bounds the per-frame drift noise near 0.1 rad.
     min_observability: float = 0.05
+    resume_observability: float = 0.08
+    # Each IMU follows one of the two roots (branch); it changes to the other only when that one
+    # is nearer the previous drift by more than this margin, deg, so noise cannot flip roots
+    # where the two are close.
+    switch_margin_deg: float = 5.0
+    # Torsion allowance, deg: a reading's torsion up to this (per unit of observability) is
+    # taken as torsion, not drift; the drift moves only by what exceeds it (a dead band that
+    # keeps a few degrees of real torsion out of the drift). 0: exact per-frame solution.
+    torsion_deg: float = CLOSED_FORM_TORSION_DEG
     # Root gaps (deg) below this are reported as ambiguous (imu{i}_ambiguous), the two exact
     # explanations of the reading being too close to tell apart on noise.
     ambiguous_gap_deg: float = 10.0
 
 
 def _select_roots(
-    r1: Array, r2: Array, obs: Array, prev: float, min_obs: float
-) -> tuple[Array, Array]:
-    """Root nearest the previous estimate, frame after frame (continuity), unwrapped.
+    r1: Array, r2: Array, obs: Array, prev: float, branch: float, held: float, p: ClosedFormParams
+) -> tuple[Array, Array, Array, float, float]:
+    """:func:`_choose_root` frame after frame (the choice depends on the frame before).
 
-    Returns the chosen drift per frame and a 0/1 "held" flag (observability too low: previous
-    value kept). Pure-Python scalar loop: the choice depends on the frame before.
+    Returns the drift per frame (unwrapped), the 0/1 held flag, the branch per frame, and the
+    last branch and held flag. Pure-Python scalar loop.
     """
     out = np.empty(len(r1))
-    held = np.zeros(len(r1))
+    held_out = np.zeros(len(r1))
+    branch_out = np.zeros(len(r1))
     for k, (a, b, o) in enumerate(zip(r1.tolist(), r2.tolist(), obs.tolist(), strict=True)):
-        prev, h = _choose_root(a, b, o, prev, min_obs)
+        prev, branch, held = _choose_root(a, b, o, prev, branch, held, p)
         out[k] = prev
-        held[k] = h
-    return out, held
+        held_out[k] = held
+        branch_out[k] = branch
+    return out, held_out, branch_out, branch, held
 
 
 def _choose_root(
-    a: float, b: float, obs: float, prev: float, min_obs: float
-) -> tuple[float, float]:
-    """One frame of :func:`_select_roots`: (drift, held flag)."""
-    if not obs >= min_obs:  # also catches NaN
-        return prev, 1.0
+    a: float, b: float, obs: float, prev: float, branch: float, held: float, p: ClosedFormParams
+) -> tuple[float, float, float]:
+    """One frame of root selection: (drift, branch, held flag).
+
+    ``a``/``b`` are the ``+``/``-`` roots, ``prev`` the previous drift. Gating with hysteresis
+    on ``obs``, branch persistence with ``switch_margin_deg``, then the torsion dead band.
+    """
+    limit = p.resume_observability if held else p.min_observability
+    if not obs >= limit:  # also catches NaN
+        return prev, branch, 1.0
     two_pi = 2.0 * math.pi
     da = (a - prev + math.pi) % two_pi - math.pi
     db = (b - prev + math.pi) % two_pi - math.pi
-    return prev + (da if abs(da) <= abs(db) else db), 0.0
+    if branch == 0.0:
+        branch = 1.0 if abs(da) <= abs(db) else -1.0
+    same, other = (da, db) if branch > 0 else (db, da)
+    if abs(other) + math.radians(p.switch_margin_deg) < abs(same):
+        branch, same = -branch, other
+    band = math.radians(p.torsion_deg) / obs
+    if abs(same) <= band:
+        return prev, branch, 0.0
+    return prev + (same - band if same > 0 else same + band), branch, 0.0
 
 
 class ClosedFormEstimator(_ChainEstimator):
@@ -498,18 +546,31 @@ class ClosedFormEstimator(_ChainEstimator):
 
     def diagnostic_columns(self) -> list[str]:
         n = self.calibration.n
-        keys = ("observability", "root_gap", "held", "ambiguous")
+        keys = ("observability", "root_gap", "held", "ambiguous", "branch")
         return [f"imu{i}_{k}" for i in range(1, n + 1) for k in keys]
 
+    def _initial_state(self, calibration: Calibration) -> ChainState:
+        n = calibration.n
+        return ChainState(np.zeros((n, 2)), np.zeros(n), np.zeros(n), np.zeros(n))
+
     def _segment_batch(
-        self, M: Array, g: Array, s: float, prev: float
-    ) -> tuple[Array, Array, dict[str, Array]]:
+        self, M: Array, g: Array, s: float, prev: float, branch: float, held: float
+    ) -> tuple[Array, Array, dict[str, Array], float, float]:
         r1, r2, obs = closed_form_roots(M, g)
-        theta, held = _select_roots(r1, r2, obs, prev, self.params.min_observability)
+        theta, held_k, branch_k, branch, held = _select_roots(
+            r1, r2, obs, prev, branch, held, self.params
+        )
         q, _ = rotation_to_q(remove_drift(M, g, theta), s)
         gap = np.abs(_wrap(r1 - r2))
         amb = (gap < np.radians(self.params.ambiguous_gap_deg)).astype(float)
-        return q, theta, {"observability": obs, "root_gap": gap, "held": held, "ambiguous": amb}
+        diag = {
+            "observability": obs,
+            "root_gap": gap,
+            "held": held_k,
+            "ambiguous": amb,
+            "branch": branch_k,
+        }
+        return q, theta, diag, branch, held
 
     def _solve(self, M, g, s, i, state):
         """One segment of one frame: :func:`closed_form_roots` and :func:`remove_drift` written
@@ -526,7 +587,11 @@ class ClosedFormEstimator(_ChainEstimator):
         r1, r2 = phi + delta, phi - delta
         obs = 0.5 * h
         prev = float(state.drift[i])
-        theta, held = _choose_root(r1, r2, obs, prev, self.params.min_observability)
+        theta, branch, held = _choose_root(
+            r1, r2, obs, prev, float(state.branch[i]), float(state.held[i]), self.params
+        )
+        state.branch[i] = branch  # the working copy _step made for this frame
+        state.held[i] = held
         c, sn = math.cos(theta), math.sin(theta)
         gg = np.outer(g, g)
         G = np.array([[0.0, -g2, g1], [g2, 0.0, -g0], [-g1, g0, 0.0]])
@@ -542,16 +607,18 @@ class ClosedFormEstimator(_ChainEstimator):
                 k + "root_gap": gap,
                 k + "held": held,
                 k + "ambiguous": float(gap < math.radians(self.params.ambiguous_gap_deg)),
+                k + "branch": branch,
             },
         )
 
     def _chain(
-        self, R_W_imu: Array, prev_drift: Array
-    ) -> tuple[Array, Array, dict[str, Array], Array]:
+        self, R_W_imu: Array, state: ChainState
+    ) -> tuple[Array, Array, dict[str, Array], Array, ChainState]:
         """Base to tip over a batch of frames (F, n, 3, 3) that follow each other in time.
 
-        Returns q (F, n, 2), drift (F, n), diagnostics by column and the tip (F, 3) in W, the
-        chain's forward kinematics accumulated on the way (no second pass)."""
+        Returns q (F, n, 2), drift (F, n), diagnostics by column, the tip (F, 3) in W (the
+        chain's forward kinematics accumulated on the way, no second pass) and the state after
+        the last frame."""
         cal = self.calibration
         F, n = R_W_imu.shape[0], cal.n
         q = np.empty((F, n, 2))
@@ -559,15 +626,20 @@ class ClosedFormEstimator(_ChainEstimator):
         diag: dict[str, Array] = {}
         R_prev = np.broadcast_to(cal.R_W_0, (F, 3, 3))
         p = np.zeros((F, 3))
+        branch = state.branch.copy()
+        held = state.held.copy()
         for i in range(n):
             M, g = _relative_readings(R_prev, R_W_imu[:, i], cal.R_mount[i])
-            q[:, i], drift[:, i], d = self._segment_batch(M, g, float(cal.imu_s[i]), prev_drift[i])
+            q[:, i], drift[:, i], d, branch[i], held[i] = self._segment_batch(
+                M, g, float(cal.imu_s[i]), float(state.drift[i]), float(branch[i]), float(held[i])
+            )
             for k, v in d.items():
                 diag[f"imu{i + 1}_{k}"] = v
             t_rel = segment_translation(q[:, i], cal.lengths[i])
             p = p + np.einsum("fab,fb->fa", R_prev, t_rel)
             R_prev = R_prev @ segment_rotation(q[:, i])
-        return q, drift, diag, p
+        last = ChainState(q[-1].copy(), drift[-1].copy(), branch, held)
+        return q, drift, diag, p, last
 
     def run(
         self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
@@ -579,13 +651,13 @@ class ClosedFormEstimator(_ChainEstimator):
         drift = np.full((F, n), np.nan)
         diag_full: dict[str, Array] = {}
         if ok.any():
-            qv, dv, diag, _ = self._chain(R_W_imu[ok], self._state.drift)
+            qv, dv, diag, _, last = self._chain(R_W_imu[ok], self._state)
             q[ok], drift[ok] = qv, dv
             for k, v in diag.items():
                 col = np.full(F, np.nan)
                 col[ok] = v
                 diag_full[k] = col
-            self._state = ChainState(qv[-1].copy(), dv[-1].copy())
+            self._state = last
         else:
             diag_full = {k: np.full(F, np.nan) for k in self.diagnostic_columns()}
         return _frame_table(recording, cal, q, drift, diag_full)
