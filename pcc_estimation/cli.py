@@ -7,9 +7,11 @@ the traceback instead).
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import textwrap
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +19,9 @@ import numpy as np
 import pandas as pd
 
 from . import __version__
+from .calibration import CALIBRATION_METHODS
 from .estimators import ESTIMATORS, make_estimator
+from .kinematics import matrix_to_quat_wxyz
 from .recording import Recording, RecordingError, read_recording
 
 __all__ = ["main", "build_parser"]
@@ -119,7 +123,10 @@ def cmd_reprocess(args: argparse.Namespace) -> int:
 
     rec = _load(args.recording, args.skip_bad)
     est = _estimator(args.estimator, _parse_kv(args.param), rec)
-    cal = calibrate(rec, use_mocap_base=args.mocap_base)
+    cal = calibrate(rec, use_mocap_base=args.mocap_base, method=args.calibration)
+    if cal.mounting is not None:
+        for line in _describe_mounting(cal):
+            print(line)
     progress = sys.stderr.isatty() and not args.quiet
     t0 = time.perf_counter()
     df = est.run(rec, cal, progress=progress)
@@ -263,12 +270,34 @@ def _shape_instants(rec: Recording) -> list[float]:
     return [float(np.quantile(t_after, f)) for f in (0.2, 0.55, 0.95)]
 
 
+def _describe_mounting(cal) -> list[str]:
+    """Lines describing an estimated mounting (``Calibration.mounting``)."""
+    m = cal.mounting
+    if m is None:
+        return ["  mountings: as declared in meta.json"]
+    window = "bends" if m.method == "bends" else "mocap_until"
+    lines = [f"  mountings estimated from calibration.{window}:"]
+    for i in range(cal.n):
+        line = (
+            f"    imu{i + 1}: twist {np.degrees(m.twist[i]):+.3f} +/- "
+            f"{np.degrees(m.twist_std[i]):.3f} deg about the backbone, "
+            f"{m.frames[i]} frames, residual {m.residual_deg[i]:.3f} deg RMS"
+        )
+        if m.method == "mocap":
+            quat = matrix_to_quat_wxyz(m.R_mount[i])
+            quat = quat if quat[0] >= 0 else -quat
+            std = np.round(np.degrees(m.rotation_std[i]), 3).tolist()
+            line += f", mount_wxyz {np.round(quat, 6).tolist()} (std xyz {std} deg)"
+        lines.append(line)
+    return lines
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibration import calibrate
+    from .calibration import calibrate, with_mountings
     from .kinematics import log_so3
 
     rec = _load(args.recording, args.skip_bad)
-    cal = calibrate(rec, use_mocap_base=args.mocap_base)
+    cal = calibrate(rec, use_mocap_base=args.mocap_base, method=args.calibration)
     until = rec.meta.calibration.straight_until
     print(f"{rec.source}: {cal.frames} straight frames (t <= {until} s)")
     for i in range(cal.n):
@@ -277,6 +306,36 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             f"  imu{i + 1}: alignment A = Exp({np.round(log_so3(cal.A[i]), 5).tolist()}) "
             f"(heading offset {yaw:+.2f} deg), window spread {cal.spread_deg[i]:.3f} deg RMS"
         )
+    for line in _describe_mounting(cal):
+        print(line)
+    if args.write_meta:
+        out = Path(args.write_meta)
+        if out.is_dir():
+            out = out / "meta.json"
+        source_meta = (Path(args.recording) / "meta.json").resolve()
+        if out.resolve() == source_meta:
+            raise CliError(
+                f"--write-meta {out}: refusing to overwrite the recording's own meta.json"
+            )
+        meta = rec.meta
+        if cal.mounting is not None:
+            m = cal.mounting
+            record = {
+                "method": m.method,
+                "from": str(args.recording),
+                "twist_deg": np.degrees(m.twist).round(6).tolist(),
+                "twist_std_deg": np.degrees(m.twist_std).round(6).tolist(),
+                "residual_deg": np.round(m.residual_deg, 6).tolist(),
+                "frames": m.frames.tolist(),
+            }
+            meta = replace(
+                meta,
+                robot=with_mountings(meta.robot, m.R_mount),
+                extra={**meta.extra, "mounting_calibration": record},
+            )
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(meta.to_dict(), indent=2) + "\n")
+        print(f"wrote {out} (meta.json with the calibrated mountings)")
     return 0
 
 
@@ -684,6 +743,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true", help="show tracebacks instead of one line")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    def add_calibration_method(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument(
+            "--calibration",
+            choices=CALIBRATION_METHODS,
+            default="auto",
+            help="auto (default): what meta.json declares - board mountings from "
+            "calibration.mocap_until if given, else from calibration.bends if given, else as "
+            "declared; straight: the declared mountings and the straight window only; "
+            "bends/mocap: that estimate",
+        )
+
     def add_common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument(
             "--skip-bad",
@@ -726,6 +796,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--mocap-base", action="store_true", help="take R_W_0 from mc_base in the straight window"
     )
+    add_calibration_method(r)
     add_common(r)
     r.set_defaults(func=cmd_reprocess)
 
@@ -771,11 +842,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     k = sub.add_parser(
         "calibrate",
-        help="show the straight-window calibration of a recording",
-        description="Compute each IMU's alignment from the straight calibration window.",
+        help="show (and optionally write) the calibration of a recording",
+        description="Compute each IMU's alignment from the straight calibration window and, "
+        "where meta.json declares calibration.bends (bends in known planes) or "
+        "calibration.mocap_until (motion capture), each IMU's board mounting with its "
+        "standard deviation (conventions.md, 'Board twist'). --write-meta writes a copy of "
+        "meta.json with the estimated mountings, for this or other recordings of the same arm.",
     )
     k.add_argument("recording")
     k.add_argument("--mocap-base", action="store_true", help="R_W_0 from mc_base")
+    add_calibration_method(k)
+    k.add_argument(
+        "--write-meta",
+        metavar="PATH",
+        help="write a copy of the recording's meta.json with the estimated mountings "
+        "(imu_mount_wxyz, and the estimate under mounting_calibration) to PATH (a file, or a "
+        "folder to hold meta.json); never the recording's own",
+    )
     add_common(k)
     k.set_defaults(func=cmd_calibrate)
 

@@ -267,6 +267,9 @@ class Scenario:
         Length of each calibration bend window, s.
     bend_amplitude_deg : float
         Largest bending angle of the calibration bends, deg.
+    mocap_until : float, optional
+        Declared as the meta's ``calibration.mocap_until`` (needs ``mocap``): up to this time
+        calibration may use the ``mc_seg{i}`` bodies to solve the mountings.
     seed : int
         Seed of ``numpy.random.default_rng``.
     """
@@ -314,6 +317,7 @@ class Scenario:
     calibration_bend_planes_deg: tuple[float, ...] = ()
     bend_duration: float = 6.0
     bend_amplitude_deg: float = 30.0
+    mocap_until: float | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -416,6 +420,15 @@ class Scenario:
                 f"duration ({self.duration} s) must be longer than the calibration windows "
                 f"({self.motion_start} s)"
             )
+        if self.mocap_until is not None:
+            put("mocap_until", float(self.mocap_until))
+            if not self.mocap:
+                raise ValueError("mocap_until needs mocap=True (motion-capture columns)")
+            if not self.mocap_until > self.straight_until:
+                raise ValueError(
+                    f"mocap_until ({self.mocap_until} s) must be after straight_until "
+                    f"({self.straight_until} s)"
+                )
         if not 0 <= self.mocap_occlusion < 1:
             raise ValueError(f"mocap_occlusion must be in [0, 1), got {self.mocap_occlusion!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
@@ -831,7 +844,11 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
     meta = Meta(
         rate_hz=float(sc.rate_hz),
         robot=RobotSpec(segments, sc.base_orientation_wxyz),
-        calibration=CalibrationSpec(straight_until=float(sc.straight_until), bends=sc.bend_windows),
+        calibration=CalibrationSpec(
+            straight_until=float(sc.straight_until),
+            bends=sc.bend_windows,
+            mocap_until=sc.mocap_until,
+        ),
         name=sc.name,
         extra={"simulation": _jsonable(sim_info)},
     )
@@ -1130,6 +1147,69 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="do not write tendon length columns",
     )
+    r = parser.add_argument_group("real-world effects (beyond PCC)")
+    r.add_argument(
+        "--board-twist",
+        type=float,
+        nargs="+",
+        metavar="DEG",
+        default=None,
+        help="undeclared board twist of each IMU about the backbone, deg (one value per IMU)",
+    )
+    r.add_argument(
+        "--twist-max",
+        type=float,
+        metavar="DEG",
+        default=None,
+        help="random undeclared board twists, uniform in +/- DEG (unless --board-twist)",
+    )
+    r.add_argument(
+        "--torsion",
+        type=float,
+        metavar="DEG",
+        default=None,
+        help="bound of each segment's smooth time-varying torsion, deg",
+    )
+    r.add_argument(
+        "--heading-disturbance",
+        type=float,
+        metavar="DEG",
+        default=None,
+        help="bound of a smooth heading disturbance common to all IMUs, deg",
+    )
+    r.add_argument(
+        "--imu-skew",
+        type=float,
+        metavar="S",
+        default=None,
+        help="delay between reading one IMU and the next within a frame, s",
+    )
+    r.add_argument(
+        "--calibration-bends",
+        type=float,
+        nargs="*",
+        metavar="PLANE_DEG",
+        default=None,
+        help="calibration bend windows after the straight one, one per bending-plane azimuth "
+        "(e.g. 0 90), declared in the meta's calibration.bends",
+    )
+    r.add_argument(
+        "--bend-duration", type=float, metavar="S", default=None, help="length of each bend window"
+    )
+    r.add_argument(
+        "--bend-amplitude",
+        type=float,
+        metavar="DEG",
+        default=None,
+        help="largest bending angle of the calibration bends, deg",
+    )
+    r.add_argument(
+        "--mocap-until",
+        type=float,
+        metavar="S",
+        default=None,
+        help="declare calibration.mocap_until: motion capture may calibrate the mountings",
+    )
     g.add_argument("--seed", type=int, default=None, help="random seed (integer >= 0)")
 
 
@@ -1176,6 +1256,13 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         "occlusion": "mocap_occlusion",
         "tendons": "tendons",
         "seed": "seed",
+        "twist_max": "board_twist_max_deg",
+        "torsion": "torsion_deg",
+        "heading_disturbance": "heading_disturbance_deg",
+        "imu_skew": "imu_skew",
+        "bend_duration": "bend_duration",
+        "bend_amplitude": "bend_amplitude_deg",
+        "mocap_until": "mocap_until",
     }
     for arg, key in simple.items():
         if get(arg) is not None:
@@ -1203,6 +1290,14 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         if len(s) != n:
             raise ValueError(f"--imu-s needs 1 or {n} values, got {len(s)}")
         changes["imu_s"] = s
+    if get("board_twist") is not None:
+        if len(get("board_twist")) != n:
+            raise ValueError(f"--board-twist needs {n} values (one per IMU)")
+        changes["board_twist_deg"] = tuple(get("board_twist"))
+    elif n != base.n_segments and base.board_twist_deg is not None:
+        changes["board_twist_deg"] = None
+    if get("calibration_bends") is not None:
+        changes["calibration_bend_planes_deg"] = tuple(get("calibration_bends"))
     if get("no_jumps"):
         changes["jumps"] = ()
     if get("jump") is not None:
