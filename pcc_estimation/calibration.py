@@ -34,7 +34,6 @@ from functools import partial
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import sparse
 from scipy.optimize import least_squares, minimize_scalar
 from scipy.spatial.transform import Rotation
 
@@ -442,20 +441,22 @@ def _mocap_residuals(
     X0: NDArray[np.float64],
     R_S: NDArray[np.float64],
     Y: NDArray[np.float64],
-    free: NDArray[np.bool_],
+    basis: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """``Log((B Exp(theta e_z) R_S X)^T R~)`` per frame, IMU frame, flattened (3 K,), rad.
 
-    ``p = [b, x, theta_free]``: ``B = B0 Exp(b)``, ``X = X0 Exp(x)``, one drift per free frame.
+    ``p = [b, x, c]``: ``B = B0 Exp(b)``, ``X = X0 Exp(x)``, drift ``theta = basis @ c``.
     """
-    theta = np.zeros(len(Y))
-    theta[free] = p[6:]
+    theta = basis @ p[6:]
     pred = (B0 @ exp_so3(p[:3])) @ drift_rotation(theta) @ R_S @ (X0 @ exp_so3(p[3:6]))
     return log_so3(np.swapaxes(pred, -1, -2) @ Y).ravel()
 
 
 def estimate_mounting_from_mocap(
-    recording: Recording, base: Calibration | None = None, iterations: int = 200
+    recording: Recording,
+    base: Calibration | None = None,
+    drift_order: int = 2,
+    iterations: int = 200,
 ) -> MountingEstimate:
     """Full mountings and alignments from motion capture (``calibration.mocap_until``).
 
@@ -463,18 +464,22 @@ def estimate_mounting_from_mocap(
     ``mc_base`` the base, if present). For an IMU at arc fraction ``s_i`` the frame it sits on is
     ``R_W_{i-1} R(s_i q_i)`` with ``q_i`` the projection of ``R_W_{i-1}^T R_W_i``. The report is
     ``R~_i(t) = B_i Exp(theta_i(t) e_z) R_W_Si(t) R_mount_i`` with ``B_i = A_i^T`` and the drift
-    ``theta_i`` zero in the straight window and free per frame after it (even a tenth of a
-    degree of drift, booked elsewhere, tilts a mounting fitted from modest bends by several
-    tenths). ``B_i``, ``theta_i`` and ``R_mount_i`` are one sparse nonlinear least-squares
-    problem (scipy's ``least_squares``) started from the declared mounting; the mounting's
-    covariance is the Gauss-Newton one, scaled by the residual variance. The motion must turn
-    every segment about at least two axes.
+    ``theta_i`` zero in the straight window and a polynomial in time after it (a drift that
+    is ignored, even a tenth of a degree, tilts a mounting fitted from modest bends by several
+    tenths; one free drift per frame instead would leave too little to fit the tilt). ``B_i``,
+    the drift coefficients and ``R_mount_i`` are one nonlinear least-squares problem (scipy's
+    ``least_squares``) started from the declared mounting; the mounting's covariance is the
+    Gauss-Newton one, scaled by the residual variance. The motion must turn every segment
+    about at least two axes, and the window should hold no magnetometer-loss jump (the
+    residual shows one).
 
     Parameters
     ----------
     recording : Recording
     base : Calibration, optional
         The straight-window calibration (declared mountings as the start); computed if omitted.
+    drift_order : int
+        Degree of the drift polynomial over the window (1: a ramp).
     iterations : int
         Most residual evaluations of the least-squares solver.
 
@@ -521,49 +526,26 @@ def estimate_mounting_from_mocap(
         q, _ = rotation_to_q(np.swapaxes(R_a[ok], -1, -2) @ R_b[ok])
         R_S = R_a[ok] @ segment_rotation(q, base.imu_s[i])  # frame at the IMU, (K, 3, 3)
         Y = R_rep_all[ok, i]
-        free = recording.t[ok] > recording.meta.calibration.straight_until  # drift may move
+        # Drift since the straight window, as a polynomial in time (no constant: zero there).
+        tau = np.maximum(recording.t[ok] - recording.meta.calibration.straight_until, 0.0)
+        basis = np.stack([tau**k for k in range(1, drift_order + 1)], axis=-1)  # (K, order)
         X0 = base.R_mount[i]
         B0, _ = mean_rotation(Y @ X0.T @ np.swapaxes(R_S, -1, -2))
-        K, F = len(Y), int(free.sum())
-        residuals = partial(_mocap_residuals, B0=B0, X0=X0, R_S=R_S, Y=Y, free=free)
-
-        # Frame k's residual depends on B, X and its own drift only: a sparse Jacobian.
-        rows = np.flatnonzero(free)
-        sparsity = sparse.hstack(
-            [
-                sparse.csr_matrix(np.ones((3 * K, 6))),
-                sparse.csr_matrix(
-                    (
-                        np.ones(3 * F),
-                        ((3 * rows[:, None] + np.arange(3)).ravel(), np.repeat(np.arange(F), 3)),
-                    ),
-                    shape=(3 * K, F),
-                ),
-            ]
-        ).tocsr()
+        residuals = partial(_mocap_residuals, B0=B0, X0=X0, R_S=R_S, Y=Y, basis=basis)
         sol = least_squares(
             residuals,
-            np.zeros(6 + F),
-            jac_sparsity=sparsity,
-            method="trf",
+            np.zeros(6 + drift_order),
+            method="lm",
             xtol=1e-12,
             ftol=1e-12,
             gtol=1e-12,
             max_nfev=iterations,
         )
         X = X0 @ exp_so3(sol.x[3:6])
-        r = sol.fun.reshape(K, 3)
-        J = sparse.csc_matrix(sol.jac)
-        dof = max(3 * K - (6 + F), 1)
-        s2 = float(sol.fun @ sol.fun) / dof
-        # Gauss-Newton covariance of (b, x) with the per-frame drifts eliminated (Schur
-        # complement of their diagonal block): no (6 + F)^2 matrix.
-        J6 = J[:, :6].toarray()
-        Jt = J[:, 6:]
-        d = np.asarray(Jt.multiply(Jt).sum(axis=0)).ravel()
-        C = (Jt.T @ J6).T  # (6, F)
-        S = J6.T @ J6 - (C / np.where(d > 0, d, np.inf)) @ C.T
-        cov = np.linalg.pinv(S)[3:6, 3:6] * s2
+        r = sol.fun.reshape(-1, 3)
+        J = sol.jac
+        s2 = float(sol.fun @ sol.fun) / max(len(sol.fun) - len(sol.x), 1)
+        cov = np.linalg.pinv(J.T @ J)[3:6, 3:6] * s2  # Gauss-Newton covariance of x
         # Correlated residuals (slow errors) carry fewer independent frames than K.
         inflate = [len(r) / _effective_count(r[:, a]) for a in range(3)]
         rot_std[i] = np.sqrt(np.diag(cov) * inflate)

@@ -310,7 +310,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         print(line)
     if args.write_meta:
         out = Path(args.write_meta)
-        if out.is_dir():
+        if out.suffix != ".json":  # a folder (a recording's, or one to hold meta.json)
             out = out / "meta.json"
         source_meta = (Path(args.recording) / "meta.json").resolve()
         if out.resolve() == source_meta:
@@ -856,8 +856,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--write-meta",
         metavar="PATH",
         help="write a copy of the recording's meta.json with the estimated mountings "
-        "(imu_mount_wxyz, and the estimate under mounting_calibration) to PATH (a file, or a "
-        "folder to hold meta.json); never the recording's own",
+        "(imu_mount_wxyz, and the estimate under mounting_calibration) to PATH (a .json file, "
+        "or a folder to hold meta.json); never the recording's own",
     )
     add_common(k)
     k.set_defaults(func=cmd_calibrate)

@@ -470,3 +470,146 @@ def test_scenario_from_args_segment_change_resets_misfits() -> None:
         _parse(["--jump", "10", "1.5", "3"])
     with pytest.raises(ValueError):
         _parse(["--imu-s", "0.5", "0.5", "0.5"])
+
+
+# --------------------------------------------------------------------------------------------
+# Beyond PCC: board twist, torsion, heading disturbance, read skew, calibration bends
+# --------------------------------------------------------------------------------------------
+REAL = replace(
+    SCENARIOS["twisted-arm"],
+    duration=40.0,
+    noise_deg=0.0,
+    flip_quat_signs=False,
+    imu_skew=0.0,
+    jumps=(DriftJump(30.0, 2, 20.0),),
+)
+
+
+def test_twist_torsion_disturbance_measurement_model() -> None:
+    """Calibrated with the true mountings, every report is exactly the documented model:
+    ``Exp(theta e_z) R_W_{i-1} R(s q_i) Exp(T_i e_z) Exp(psi_i e_z) R_mount_i``, T_i the torsion
+    accumulated from the base, theta including the common heading disturbance."""
+    rec = simulate_recording(REAL)
+    f = rec.frames
+    n = rec.n
+    psi = f[[f"gt_imu{i}_twist" for i in range(1, n + 1)]].to_numpy()
+    tors = f[[f"gt_seg{i}_torsion" for i in range(1, n + 1)]].to_numpy()
+    assert np.all(psi == psi[0]) and np.allclose(np.degrees(psi[0]), REAL.board_twist_deg)
+    material = np.cumsum(tors, axis=1) - (1.0 - rec.robot.imu_s) * tors
+    robot = rec.robot
+    R_pcc = imu_orientations(rec.gt_q(), robot.R_W_0, robot.imu_s)
+    expected = (
+        drift_rotation(rec.gt_drift())
+        @ R_pcc
+        @ drift_rotation(material)
+        @ (drift_rotation(psi) @ robot.R_mount)
+    )
+    # Calibrate with the true mounting (twist included): the straight window has no torsion.
+    window = rec.calibration_mask
+    for i in range(n):
+        R_true = drift_rotation(psi[0, i]) @ robot.R_mount[i]
+        mean = Rotation.from_quat(rec.quat_wxyz[window, i], scalar_first=True).mean().as_matrix()
+        A = robot.R_W_0 @ R_true @ mean.T
+        got = A @ quat_wxyz_to_matrix(rec.quat_wxyz[:, i])
+        np.testing.assert_allclose(got, expected[:, i], atol=1e-9)
+
+
+def test_torsion_and_disturbance_bounded_and_start_with_the_motion() -> None:
+    rec = simulate_recording(REAL)
+    f = rec.frames
+    tors = np.degrees(f[["gt_seg1_torsion", "gt_seg2_torsion"]].to_numpy())
+    h = np.degrees(f["gt_heading_disturbance"].to_numpy())
+    before = rec.t <= REAL.motion_start
+    assert np.all(tors[before] == 0.0) and np.all(h[before] == 0.0)
+    assert (
+        np.abs(tors).max() <= REAL.torsion_deg and np.abs(h).max() <= REAL.heading_disturbance_deg
+    )
+    assert np.abs(tors).max() > 0.3 * REAL.torsion_deg  # not vanishingly small either
+    assert np.abs(h).max() > 0.3 * REAL.heading_disturbance_deg
+    # The disturbance is common: it is in every IMU's drift.
+    drift = rec.gt_drift()
+    walk = replace(REAL, heading_disturbance_deg=0.0)
+    np.testing.assert_allclose(
+        drift - simulate_recording(walk).gt_drift(), np.radians(h)[:, None] * np.ones(2), atol=1e-12
+    )
+
+
+def test_calibration_bends_in_the_declared_planes() -> None:
+    rec = simulate_recording(REAL)
+    bends = rec.meta.calibration.bends
+    assert [(b.start, b.end, b.plane_deg) for b in bends] == [(2.0, 8.0, 0.0), (8.0, 14.0, 90.0)]
+    q = rec.gt_q()
+    for b in bends:
+        inside = (rec.t > b.start) & (rec.t <= b.end)
+        p = np.radians(b.plane_deg)
+        normal = np.array([-np.sin(p), np.cos(p)])
+        np.testing.assert_allclose(q[inside] @ normal, 0.0, atol=1e-15)
+        amp = np.degrees(np.abs(q[inside]).max())
+        assert REAL.bend_amplitude_deg - 0.5 < amp <= REAL.bend_amplitude_deg
+    np.testing.assert_allclose(q[np.isclose(rec.t, REAL.motion_start)], 0.0, atol=1e-12)
+
+
+def test_imu_read_skew_delays_later_imus() -> None:
+    """With the skew equal to one frame interval, IMU 2 reports what IMU 2 of an unskewed run
+    reports one frame later (no drift and no disturbance, so only the motion differs)."""
+    still = dict(
+        drift_rate_deg_per_min=0.0,
+        drift_walk_deg_per_sqrt_min=0.0,
+        jumps=(),
+        heading_disturbance_deg=0.0,
+        torsion_deg=0.0,
+        motion="dynamic",
+    )
+    skewed = simulate_recording(replace(REAL, imu_skew=1.0 / REAL.rate_hz, **still))
+    plain = simulate_recording(replace(REAL, **still))
+    np.testing.assert_allclose(skewed.quat_wxyz[:, 0], plain.quat_wxyz[:, 0], atol=1e-12)
+    np.testing.assert_allclose(skewed.quat_wxyz[:-1, 1], plain.quat_wxyz[1:, 1], atol=1e-9)
+    np.testing.assert_array_equal(skewed.gt_q(), plain.gt_q())  # truth at the frame time
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"board_twist_deg": (1.0,)},
+        {"torsion_deg": -1.0},
+        {"imu_skew": -0.001},
+        {"mocap_until": 5.0, "mocap": False},
+        {"mocap_until": 1.0},
+        {"calibration_bend_planes_deg": (0.0, 90.0), "duration": 10.0},
+    ],
+)
+def test_invalid_real_world_options_raise(kwargs: dict) -> None:
+    with pytest.raises(ValueError):
+        Scenario(**kwargs)
+
+
+def test_real_world_options_from_the_command_line() -> None:
+    sc = _parse(
+        [
+            "--board-twist",
+            "10",
+            "-5",
+            "--torsion",
+            "3",
+            "--heading-disturbance",
+            "6",
+            "--imu-skew",
+            "0.002",
+            "--calibration-bends",
+            "0",
+            "90",
+            "--bend-duration",
+            "5",
+            "--bend-amplitude",
+            "25",
+            "--mocap-until",
+            "12",
+        ]
+    )
+    assert sc.board_twist_deg == (10.0, -5.0) and sc.torsion_deg == 3.0
+    assert sc.heading_disturbance_deg == 6.0 and sc.imu_skew == 0.002
+    assert sc.calibration_bend_planes_deg == (0.0, 90.0) and sc.bend_duration == 5.0
+    assert sc.bend_amplitude_deg == 25.0 and sc.mocap_until == 12.0
+    assert _parse(["--twist-max", "15"]).board_twist_max_deg == 15.0
+    with pytest.raises(ValueError, match="--board-twist"):
+        _parse(["--board-twist", "10"])
