@@ -37,6 +37,8 @@ from .pcc_factors import (
     right_jacobian,
     rodrigues,
     so3_log,
+    torsion_factors,
+    torsion_key,
     velocity_key,
 )
 
@@ -58,5 +60,7 @@ __all__ = [
     "right_jacobian",
     "rodrigues",
     "so3_log",
+    "torsion_factors",
+    "torsion_key",
     "velocity_key",
 ]

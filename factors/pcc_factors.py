@@ -40,6 +40,11 @@ def velocity_key(i: int, k: int) -> int:
     return gtsam.symbol("v", k * _MAX_SEGMENTS + i)
 
 
+def torsion_key(i: int, k: int) -> int:
+    """Key of ``tau_i``, the material's twist about the backbone at IMU i (0-based), frame k."""
+    return gtsam.symbol("t", k * _MAX_SEGMENTS + i)
+
+
 # --------------------------------------------------------------------------------------------
 # Lean SO(3)
 # --------------------------------------------------------------------------------------------
@@ -236,15 +241,21 @@ def frame_orientation_error(
     R_W_0: Array,
     imu_s: tuple[float, ...],
     R_mount: tuple[Array, ...],
+    torsion_axes: tuple[Array, ...] | None,
     this: gtsam.CustomFactor,
     values: gtsam.Values,
     H: list[Array] | None,
 ) -> Array:
-    """All n IMU residuals of one frame, stacked (keys ``q_1..q_n, theta_1..theta_n``).
+    """All n IMU residuals of one frame, stacked (keys ``q_1..q_n, theta_1..theta_n`` and, with
+    ``torsion_axes``, ``tau_1..tau_n``).
 
     The same model and residuals as :func:`imu_orientation_error` for IMU 1..n, in one
     callback: every Python callback a smoother makes copies its window (see the module
     docstring), so one per frame instead of one per IMU halves (for 2 segments) that cost.
+    With torsion, IMU i's model gains the twist ``Exp(tau_i e_z)`` between ``R(s_i q_i)`` and
+    its mounting, i.e. ``Exp(tau_i a_i)`` on the right with ``a_i = R_mount_i^T e_z`` (the
+    backbone tangent in the IMU frame, bound in ``torsion_axes``); then
+    ``d e / d tau_i = -J_l^{-1}(e) a_i``.
 
     Returns
     -------
@@ -252,21 +263,28 @@ def frame_orientation_error(
         rad; rows ``3 i : 3 i + 3`` belong to IMU i+1.
     """
     keys = this.keys()
-    n = len(keys) // 2
+    n = len(R_measured)
     qs = [values.atVector(keys[j]) for j in range(n)]
     want = H is not None
     J = [np.zeros((3 * n, 2)) for _ in range(n)] + [np.zeros((3 * n, 1)) for _ in range(n)]
+    if torsion_axes is not None:
+        J += [np.zeros((3 * n, 1)) for _ in range(n)]
     out = np.empty(3 * n)
     for i in range(n):
         theta = values.atDouble(keys[n + i])
-        e, blocks = imu_residual(
-            R_measured[i], R_W_0, imu_s[i], R_mount[i], qs[: i + 1], theta, want
-        )
+        mount = R_mount[i]
+        if torsion_axes is not None:
+            tau = values.atDouble(keys[2 * n + i])
+            c, sn = math.cos(tau), math.sin(tau)
+            mount = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]]) @ mount
+        e, blocks = imu_residual(R_measured[i], R_W_0, imu_s[i], mount, qs[: i + 1], theta, want)
         out[3 * i : 3 * i + 3] = e
         if want:
             for j in range(i + 1):
                 J[j][3 * i : 3 * i + 3] = blocks[j]
             J[n + i][3 * i : 3 * i + 3] = blocks[i + 1]
+            if torsion_axes is not None:
+                J[2 * n + i][3 * i : 3 * i + 3, 0] = -left_jacobian_inverse(e) @ torsion_axes[i]
     if want:
         for j, b in enumerate(J):
             H[j] = b
@@ -280,6 +298,7 @@ def frame_orientation_factor(
     imu_s: Array,
     R_mount: Array,
     sigmas: Array,
+    torsion: bool = False,
 ) -> gtsam.CustomFactor:
     """:func:`frame_orientation_error` of frame k.
 
@@ -292,28 +311,63 @@ def frame_orientation_factor(
     R_W_0 : ndarray, shape (3, 3)
     imu_s : ndarray, shape (n,)
     R_mount : ndarray, shape (n, 3, 3)
-    sigmas : ndarray, shape (n,) or (n, 3, 3)
-        Orientation noise per IMU (per axis), rad, or each IMU's residual covariance, rad^2
-        (e.g. with a torsion allowance, ``calibration.orientation_covariance``).
+    sigmas : ndarray, shape (n,)
+        Orientation noise per IMU (per axis), rad.
+    torsion : bool
+        Also connect the frame's torsion variables ``tau_i`` (:func:`torsion_key`).
     """
     n = len(imu_s)
     keys = [q_key(i, k) for i in range(n)] + [drift_key(i, k) for i in range(n)]
+    axes = None
+    if torsion:
+        keys += [torsion_key(i, k) for i in range(n)]
+        axes = tuple(np.ascontiguousarray(np.asarray(R, dtype=float).T[:, 2]) for R in R_mount)
     fn = partial(
         frame_orientation_error,
         tuple(np.ascontiguousarray(R, dtype=float) for R in R_measured),
         np.ascontiguousarray(R_W_0, dtype=float),
         tuple(float(x) for x in imu_s),
         tuple(np.ascontiguousarray(R, dtype=float) for R in R_mount),
+        axes,
     )
-    sigmas = np.asarray(sigmas, dtype=float)
-    if sigmas.ndim == 1:
-        noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(sigmas, 3))
-    else:
-        cov = np.zeros((3 * n, 3 * n))
-        for i in range(n):
-            cov[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = sigmas[i]
-        noise = gtsam.noiseModel.Gaussian.Covariance(cov)
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(np.asarray(sigmas, dtype=float), 3))
     return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), fn)
+
+
+def torsion_factors(
+    i: int, k: int, dt: float | None, sigma: float, time: float, sigma0: float
+) -> list[gtsam.NonlinearFactor]:
+    """The torsion ``tau_i`` as a stationary, mean-reverting process (gtsam's own factors).
+
+    A walk ``tau^k - tau^{k-1} ~ N(0, 2 sigma^2 dt / T)`` and a pull to zero on every frame,
+    ``tau^k ~ N(0, 2 sigma^2 T / dt)``: on a long chain together they give a process of
+    stationary std ``sigma`` and correlation time ``T`` (the information form of an
+    Ornstein-Uhlenbeck process, for ``dt << T``), without a Python callback.
+
+    Parameters
+    ----------
+    i, k : int
+        IMU (0-based) and frame.
+    dt : float or None
+        Time since frame k-1, s; None for the first frame (prior ``N(0, sigma0^2)`` only).
+    sigma : float
+        Stationary std, rad.
+    time : float
+        Correlation time ``T``, s.
+    sigma0 : float
+        Std at the first frame, rad.
+    """
+    key = torsion_key(i, k)
+    if dt is None:
+        return [gtsam.PriorFactorDouble(key, 0.0, gtsam.noiseModel.Isotropic.Sigma(1, sigma0))]
+    pull = sigma * math.sqrt(2.0 * time / dt)
+    step = sigma * math.sqrt(2.0 * dt / time)
+    return [
+        gtsam.PriorFactorDouble(key, 0.0, gtsam.noiseModel.Isotropic.Sigma(1, pull)),
+        gtsam.BetweenFactorDouble(
+            torsion_key(i, k - 1), key, 0.0, gtsam.noiseModel.Isotropic.Sigma(1, step)
+        ),
+    ]
 
 
 # --------------------------------------------------------------------------------------------

@@ -56,19 +56,20 @@ __all__ = [
     "estimate_mounting_from_mocap",
     "estimate_twist_from_bends",
     "mean_rotation",
-    "orientation_covariance",
     "orientation_sigma",
     "with_mountings",
 ]
 
 CALIBRATION_METHODS = ("auto", "straight", "bends", "mocap")
-# Default torsion allowance (std about the backbone tangent, deg per segment) of the
-# probabilistic drift-aware estimators (graph, smoother, EKF); see orientation_covariance. Real
-# soft segments twist a few degrees, but every degree of allowance also hides drift where the
-# drift looks like torsion (a vertical arm near straight): measured on the comparison suite,
-# 1 deg cost the EKF up to 0.08 % of the length on torsion-free recordings and gained 0.1 % on
-# the twisted-arm preset; 0.25 deg keeps every torsion-free figure within 0.01 %.
-TORSION_DEG = 0.25
+# Torsion state of the probabilistic estimators (graph, smoother, EKF: torsion_deg): stationary
+# std of the twist at each IMU, deg per segment below and at it, mean-reverting over 1 s. PCC has
+# no torsion, so torsion that nothing explains is booked as drift (or, at a reading far off the
+# model, gated out): on a horizontal arm with +/-3 deg of it, 11 % mean tip error. But a free
+# torsion also explains part of every drift (bending and torsion span all rotations), so drift
+# is then told apart by time alone. 0.15 deg, measured on the comparison suite and the
+# twisted-arm variants (EKF): horizontal twisted arm 11 % -> 2.4 %, twisted-arm 0.58 -> 0.50 %,
+# torsion-free horizontal base 0.38 -> 0.44 %, the rest within 0.01 %.
+TORSION_STATE_DEG = 0.15
 # The closed form's dead band (ClosedFormParams.torsion_deg), deg: the drift moves only by what
 # exceeds this much torsion per unit of observability. It also stops noise at poorly observable
 # poses from walking the drift (horizontal base: 2.5 % -> 0.8 % mean tip error).
@@ -175,39 +176,6 @@ def orientation_sigma(
         return np.full(calibration.n, np.radians(sigma_deg))
     per_axis = calibration.spread_deg / np.sqrt(3.0)
     return np.radians(np.maximum(per_axis, min_deg))
-
-
-def orientation_covariance(
-    calibration: Calibration, sigma: ArrayLike, torsion_deg: float = 0.0
-) -> NDArray[np.float64]:
-    """Per-IMU covariance of the orientation residual, IMU frame, rad^2, shape (n, 3, 3).
-
-    ``sigma_i^2 I`` (sensor noise per axis) plus a torsion allowance along the backbone
-    tangent at the IMU, ``a_i = R_mount_i^T e_z``: PCC has no torsion, but a real segment twists
-    a few degrees, which an IMU reads as a rotation about ``a_i`` and a drift-aware estimator
-    would otherwise book as drift. IMU i sees the torsion of every segment below it and the
-    fraction ``s_i`` of its own, taken as independent with std ``torsion_deg`` each:
-    variance ``(i - 1 + s_i^2) torsion^2`` (0-based ``i`` counts the segments below).
-
-    Parameters
-    ----------
-    calibration : Calibration
-    sigma : array_like, shape (n,)
-        Orientation noise per axis, rad.
-    torsion_deg : float
-        Torsion allowance per segment, deg (std).
-
-    Returns
-    -------
-    ndarray, shape (n, 3, 3)
-    """
-    sigma = np.asarray(sigma, dtype=float)
-    n = calibration.n
-    a = np.swapaxes(calibration.R_mount, -1, -2)[:, :, 2]  # R_mount^T e_z, (n, 3)
-    tors = math.radians(torsion_deg) ** 2 * (np.arange(n) + calibration.imu_s**2)
-    return sigma[:, None, None] ** 2 * np.eye(3) + tors[:, None, None] * (
-        a[:, :, None] * a[:, None, :]
-    )
 
 
 def mean_rotation(R: ArrayLike) -> tuple[NDArray[np.float64], float]:

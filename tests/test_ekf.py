@@ -20,7 +20,10 @@ from .test_graph_estimators import ACCEPTANCE, _nees
 def test_std_is_consistent():
     sc = replace(SCENARIOS["seed-static"], duration=150.0, hold=15.0, random_jumps=1, seed=21)
     rec = simulate_recording(sc)
-    df = make_estimator("ekf", orientation_sigma_deg=sc.noise_deg, drift_walk_deg=0.05).run(rec)
+    # The model matched to the simulation: its noise, its drift walk, no torsion.
+    df = make_estimator(
+        "ekf", orientation_sigma_deg=sc.noise_deg, drift_walk_deg=0.05, torsion_deg=0
+    ).run(rec)
     nees, (lo, hi) = _nees(rec, df)
     assert lo < nees < hi, (nees, lo, hi)
 

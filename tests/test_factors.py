@@ -3,6 +3,8 @@ derivatives at seeded random points and at exactly q = 0."""
 
 from __future__ import annotations
 
+import math
+
 import gtsam
 import numpy as np
 import pytest
@@ -173,7 +175,8 @@ def test_priors_and_keys_are_distinct():
     keys = {F.q_key(i, kk) for i in range(4) for kk in range(50)}
     keys |= {F.drift_key(i, kk) for i in range(4) for kk in range(50)}
     keys |= {F.velocity_key(i, kk) for i in range(4) for kk in range(50)}
-    assert len(keys) == 600
+    keys |= {F.torsion_key(i, kk) for i in range(4) for kk in range(50)}
+    assert len(keys) == 800
     pri = F.prior_factors(2, 0, np.zeros((2, 2)), np.zeros(2), 1e-3, 1e-3)
     assert len(pri) == 4
 
@@ -191,7 +194,7 @@ def test_frame_factor_stacks_the_imu_factors(rng, zero):
         v.insert(F.q_key(i, 0), q[i].copy())
         v.insert(F.drift_key(i, 0), float(theta[i]))
     H = [None] * (2 * n)
-    e = F.frame_orientation_error(tuple(R_meas), R0, tuple(s), tuple(mount), f, v, H)
+    e = F.frame_orientation_error(tuple(R_meas), R0, tuple(s), tuple(mount), None, f, v, H)
     for i in range(n):
         fi = F.imu_orientation_factor(i, 0, R_meas[i], R0, s[i], mount[i], SIGMA)
         Hi = [None] * (i + 2)
@@ -214,8 +217,85 @@ def test_frame_factor_stacks_the_imu_factors(rng, zero):
             for i in range(n):
                 vv.insert(F.q_key(i, 0), qq[i].copy())
                 vv.insert(F.drift_key(i, 0), float(tt[i]))
-            return F.frame_orientation_error(tuple(R_meas), R0, tuple(s), tuple(mount), f, vv, None)
+            return F.frame_orientation_error(
+                tuple(R_meas), R0, tuple(s), tuple(mount), None, f, vv, None
+            )
 
         np.testing.assert_allclose(
             H[j], numericalDerivative11(h, x0, delta=1e-6), atol=TOL_JACOBIAN
         )
+
+
+@pytest.mark.parametrize("zero", [False, True])
+def test_frame_factor_with_torsion(rng, zero):
+    """The torsion twist between R(s q) and the mounting: zero torsion is the plain factor, a
+    twist tau is the plain factor with mounting Exp(tau e_z) R_mount, and every Jacobian
+    (torsion included) matches gtsam's numerical derivative, at random points and at 0."""
+    n = 3
+    q, R0, s, mount = _case(rng, n, zero=zero)
+    theta = np.zeros(n) if zero else rng.uniform(-1, 1, n)
+    tau = np.zeros(n) if zero else rng.uniform(-0.2, 0.2, n)
+    R_meas = np.array(
+        [k.exp_so3(rng.normal(scale=0.1, size=3)) @ R for R in k.imu_orientations(q, R0, s, mount)]
+    )
+    f = F.frame_orientation_factor(0, R_meas, R0, s, mount, np.full(n, 0.01), torsion=True)
+    assert len(f.keys()) == 3 * n
+    axes = tuple(np.asarray(m).T[:, 2].copy() for m in mount)
+
+    def values(qq, tt, uu):
+        vv = gtsam.Values()
+        for i in range(n):
+            vv.insert(F.q_key(i, 0), qq[i].copy())
+            vv.insert(F.drift_key(i, 0), float(tt[i]))
+            vv.insert(F.torsion_key(i, 0), float(uu[i]))
+        return vv
+
+    H = [None] * (3 * n)
+    e = F.frame_orientation_error(
+        tuple(R_meas), R0, tuple(s), tuple(mount), axes, f, values(q, theta, tau), H
+    )
+    twisted = tuple(k.drift_rotation(tau[i]) @ mount[i] for i in range(n))
+    plain = F.frame_orientation_factor(0, R_meas, R0, s, np.array(twisted), np.full(n, 0.01))
+    v2 = gtsam.Values()
+    for i in range(n):
+        v2.insert(F.q_key(i, 0), q[i].copy())
+        v2.insert(F.drift_key(i, 0), float(theta[i]))
+    e2 = F.frame_orientation_error(tuple(R_meas), R0, tuple(s), twisted, None, plain, v2, None)
+    np.testing.assert_allclose(e, e2, atol=1e-15)
+    for j in range(3 * n):
+        x0 = q[j].copy() if j < n else np.array([(theta if j < 2 * n else tau)[j % n]])
+
+        def h(x, j=j):
+            qq, tt, uu = q.copy(), theta.copy(), tau.copy()
+            if j < n:
+                qq[j] = x
+            elif j < 2 * n:
+                tt[j - n] = x[0]
+            else:
+                uu[j - 2 * n] = x[0]
+            return F.frame_orientation_error(
+                tuple(R_meas), R0, tuple(s), tuple(mount), axes, f, values(qq, tt, uu), None
+            )
+
+        np.testing.assert_allclose(
+            H[j], numericalDerivative11(h, x0, delta=1e-6), atol=TOL_JACOBIAN
+        )
+
+
+def test_torsion_factors_are_a_stationary_process():
+    """Walk plus pull: a long chain's marginal std is sigma, its lag-T correlation about 1/e."""
+    sigma, T, dt, frames = 0.01, 1.0, 0.05, 400
+    g = gtsam.NonlinearFactorGraph()
+    v = gtsam.Values()
+    for kk in range(frames):
+        for f in F.torsion_factors(0, kk, None if kk == 0 else dt, sigma, T, sigma):
+            g.add(f)
+        v.insert(F.torsion_key(0, kk), 0.0)
+    marg = gtsam.Marginals(g, v)
+    mid = frames // 2
+    std = math.sqrt(marg.marginalCovariance(F.torsion_key(0, mid))[0, 0])
+    assert abs(std / sigma - 1.0) < 0.05, std / sigma
+    keys = gtsam.KeyVector([F.torsion_key(0, mid), F.torsion_key(0, mid + int(T / dt))])
+    C = marg.jointMarginalCovariance(keys).fullMatrix()
+    rho = C[0, 1] / math.sqrt(C[0, 0] * C[1, 1])
+    assert abs(rho - math.exp(-1.0)) < 0.05, rho

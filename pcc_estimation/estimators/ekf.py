@@ -1,7 +1,14 @@
-"""Extended Kalman filter on filterpy: state ``[q_1..q_n, theta_1..theta_n]``.
+"""Extended Kalman filter on filterpy: state ``[q_1..q_n, theta_1..theta_n, tau_1..tau_n]``.
 
-Prediction is a random walk (``F = I``, ``Q`` from densities times ``dt``); the measurement is every
-IMU's calibrated orientation, compared with the model through filterpy's ``residual`` hook as
+``tau_i`` is the torsion PCC does not have: the material's twist about the backbone at IMU i
+(real torsion of the segments below and its own), an Ornstein-Uhlenbeck process (stationary std
+``torsion_deg``, correlation time ``torsion_time``): bounded and mean-reverting, where the drift
+is a random walk. So a few degrees of torsion that come and go are not booked as drift, while
+a heading error that persists is; where torsion and drift are different rotations (a segment
+that is not along gravity) the geometry tells them apart at once.
+
+Prediction is a random walk for q and drift (``Q`` from densities times ``dt``); the measurement is
+every IMU's calibrated orientation, compared with the model through filterpy's ``residual`` hook as
 ``Log(R_hat(x)^T R_measured)`` on SO(3) (the factor graphs' residual, same Jacobians). filterpy's
 update is the Joseph form. Each IMU's reading is gated on its innovation (chi-square, 3 dof). A
 reading that fails the gate is skipped as an outlier, unless it persists (``jump_after`` frames in
@@ -20,8 +27,9 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from ..calibration import TORSION_DEG, Calibration, orientation_covariance, orientation_sigma
+from ..calibration import TORSION_STATE_DEG, Calibration, orientation_sigma
 from ..factors import imu_residual
+from ..factors.pcc_factors import left_jacobian_inverse
 from .base import Estimate, Estimator
 
 __all__ = ["EKFParams", "EKFEstimator"]
@@ -36,9 +44,10 @@ class EKFParams:
     # IMU orientation noise per axis, deg; None: from the calibration window's scatter.
     orientation_sigma_deg: float | None = None
     min_orientation_sigma_deg: float = 0.1  # deg
-    # Torsion allowance per segment, deg: std about the backbone tangent at each IMU, added to
-    # the measurement noise (PCC has no torsion; what it cannot explain must not become drift).
-    torsion_deg: float = TORSION_DEG
+    # Torsion state per IMU (Ornstein-Uhlenbeck): stationary std, deg (0: no torsion state, the
+    # PCC model exactly), and correlation time, s.
+    torsion_deg: float = TORSION_STATE_DEG
+    torsion_time: float = 1.0
     q_walk: float = 0.5  # random walk of q, rad/sqrt(s)
     drift_walk_deg: float = 0.1  # random walk of each drift, deg/sqrt(s)
     prior_q_sigma_deg: float = 0.5  # at calibration, deg
@@ -53,8 +62,8 @@ class EKFState:
     """Filter state between frames."""
 
     t: float  # s (NaN before the first frame)
-    x: Array  # (3n,) [q flattened (2n), drift (n)], rad
-    P: Array  # (3n, 3n)
+    x: Array  # (4n,) [q flattened (2n), drift (n), torsion (n)], rad
+    P: Array  # (4n, 4n)
     gated: Array  # (n,) consecutive frames each IMU's reading was gated out
 
 
@@ -67,38 +76,47 @@ def _nis(H: Array, P: Array, R: Array, e: Array) -> float:
 class EKFEstimator(Estimator):
     """Extended Kalman filter over ``q`` and the drifts (filterpy ``ExtendedKalmanFilter``).
 
-    Assumes PCC without torsion, drift about gravity as a random walk, ``q`` a random walk,
-    Gaussian IMU noise. A reading whose innovation fails a chi-square gate is skipped as an
-    outlier (``imu{i}_gated``), unless the failure persists and reopening that IMU's drift
-    explains it: a drift jump, taken (``imu{i}_jump``). Writes ``*_std``.
+    Assumes PCC bending, drift about gravity as a random walk, ``q`` a random walk, torsion at
+    each IMU as a bounded mean-reverting state (see the module docstring), Gaussian IMU noise.
+    A reading whose innovation fails a chi-square gate is skipped as an outlier
+    (``imu{i}_gated``), unless the failure persists and reopening that IMU's drift explains it:
+    a drift jump, taken (``imu{i}_jump``). Writes ``*_std`` and the torsion estimate
+    ``imu{i}_torsion`` (rad).
     """
 
     name = "ekf"
     assumptions = (
-        "PCC without torsion; drift about gravity and q as random walks; Joseph-form EKF "
-        "(filterpy) with SO(3) residuals; chi-square gating, drift reopened after a jump."
+        "PCC bending; drift about gravity and q as random walks; torsion at each IMU as a "
+        "bounded mean-reverting state (torsion_deg, torsion_time), never booked as drift; "
+        "Joseph-form EKF (filterpy) with SO(3) residuals; chi-square gating, drift reopened "
+        "after a jump."
     )
     Params: ClassVar[type] = EKFParams
     has_std = True
 
     def diagnostic_columns(self) -> list[str]:
         n = self.calibration.n
-        return [f"imu{i}_gated" for i in range(1, n + 1)] + [
-            f"imu{i}_jump" for i in range(1, n + 1)
-        ]
+        keys = ("gated", "jump", "torsion")
+        return [f"imu{i}_{k}" for k in keys for i in range(1, n + 1)]
 
     def _initial_state(self, calibration: Calibration) -> EKFState:
         p = self.params
         n = calibration.n
         sig = orientation_sigma(calibration, p.orientation_sigma_deg, p.min_orientation_sigma_deg)
-        self._R_blocks = list(orientation_covariance(calibration, sig, p.torsion_deg))
+        self._R_blocks = [np.eye(3) * s * s for s in sig]
         self._gate = float(chi2.ppf(p.gate_probability, 3))
-        self._kf = ExtendedKalmanFilter(dim_x=3 * n, dim_z=3)
+        self._kf = ExtendedKalmanFilter(dim_x=4 * n, dim_z=3)
+        # IMU i twists with every segment below it and the fraction s_i of its own.
+        self._torsion_var = math.radians(p.torsion_deg) ** 2 * (np.arange(n) + calibration.imu_s**2)
+        # The backbone tangent at each IMU, in its frame: the axis of its torsion.
+        self._torsion_axis = np.swapaxes(calibration.R_mount, -1, -2)[:, :, 2]
+        tau0 = np.minimum(self._torsion_var, math.radians(p.prior_drift_sigma_deg) ** 2)
         P0 = np.diag(
             [math.radians(p.prior_q_sigma_deg) ** 2] * (2 * n)
             + [math.radians(p.prior_drift_sigma_deg) ** 2] * n
+            + list(tau0)
         )
-        return EKFState(math.nan, np.zeros(3 * n), P0, np.zeros(n))
+        return EKFState(math.nan, np.zeros(4 * n), P0, np.zeros(n))
 
     def _step(self, state: EKFState, t: float, R_W_imu: Array) -> tuple[EKFState, Estimate]:
         cal = self.calibration
@@ -109,9 +127,12 @@ class EKFEstimator(Estimator):
         kf.P = state.P.copy()
         if math.isfinite(state.t):
             dt = max(t - state.t, 1e-6)
-            kf.F = np.eye(3 * n)
+            phi = math.exp(-dt / p.torsion_time)
+            kf.F = np.diag([1.0] * (3 * n) + [phi] * n)
             kf.Q = np.diag(
-                [p.q_walk**2 * dt] * (2 * n) + [math.radians(p.drift_walk_deg) ** 2 * dt] * n
+                [p.q_walk**2 * dt] * (2 * n)
+                + [math.radians(p.drift_walk_deg) ** 2 * dt] * n
+                + list(self._torsion_var * (1.0 - phi * phi))
             )
             kf.predict()
         gated = state.gated.copy()
@@ -156,33 +177,48 @@ class EKFEstimator(Estimator):
         x = kf.x[:, 0].copy()
         P = 0.5 * (kf.P + kf.P.T)
         q = x[: 2 * n].reshape(n, 2)
-        drift = x[2 * n :]
+        drift = x[2 * n : 3 * n]
         std = np.sqrt(np.clip(np.diag(P), 0.0, None))
         # While a possible jump waits for confirmation the drift is not known: say so.
         std[reopened] = math.radians(p.reset_drift_sigma_deg)
         new = EKFState(t, x, P, gated)
         diag = {f"imu{i + 1}_gated": flags[i] for i in range(n)}
         diag |= {f"imu{i + 1}_jump": jumps[i] for i in range(n)}
+        diag |= {f"imu{i + 1}_torsion": float(x[3 * n + i]) for i in range(n)}
         return new, Estimate(
             t,
             q.copy(),
             drift.copy(),
             self.tip(q),
             q_std=std[: 2 * n].reshape(n, 2),
-            drift_std=std[2 * n :],
+            drift_std=std[2 * n : 3 * n],
             diagnostics=diag,
         )
 
     def _linearize(self, x: Array, R_meas: Array, i: int) -> tuple[Array, Array]:
-        """Measurement Jacobian ``H`` (3, 3n) with ``e(x + d) ~ e - H d``, and the residual e."""
+        """Measurement Jacobian ``H`` (3, 4n) with ``e(x + d) ~ e - H d``, and the residual e.
+
+        The torsion is a twist ``Exp(tau_i e_z)`` between ``R(s_i q_i)`` and the mounting, i.e.
+        ``Exp(tau_i a_i)`` on the right of the model with ``a_i = R_mount_i^T e_z``; it enters
+        the residual ``Log(R_hat^T R_meas)`` on its left: ``d e / d tau = -J_l^{-1}(e) a_i``.
+        """
         cal = self.calibration
         n = cal.n
         qs = [x[2 * j : 2 * j + 2] for j in range(i + 1)]
+        tau = float(x[3 * n + i])
+        mount = cal.R_mount[i] if tau == 0.0 else _rot_z(tau) @ cal.R_mount[i]
         e, blocks = imu_residual(
-            R_meas, cal.R_W_0, float(cal.imu_s[i]), cal.R_mount[i], qs, float(x[2 * n + i]), True
+            R_meas, cal.R_W_0, float(cal.imu_s[i]), mount, qs, float(x[2 * n + i]), True
         )
-        H = np.zeros((3, 3 * n))
+        H = np.zeros((3, 4 * n))
         for j in range(i + 1):
             H[:, 2 * j : 2 * j + 2] = -blocks[j]
         H[:, 2 * n + i] = -blocks[i + 1][:, 0]
+        H[:, 3 * n + i] = left_jacobian_inverse(e) @ self._torsion_axis[i]
         return H, e
+
+
+def _rot_z(angle: float) -> Array:
+    """``Exp(angle e_z)``, (3, 3)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

@@ -15,7 +15,7 @@ measured from the calibration window's scatter (RMS angle / sqrt(3) per axis).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import gtsam
@@ -24,13 +24,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import factors as F
-from ..calibration import (
-    TORSION_DEG,
-    Calibration,
-    calibrate,
-    orientation_covariance,
-    orientation_sigma,
-)
+from ..calibration import TORSION_STATE_DEG, Calibration, calibrate, orientation_sigma
 from ..recording import Recording
 from .base import Estimate, Estimator, frames_of
 
@@ -47,10 +41,12 @@ class GraphParams:
     # (RMS angle / sqrt(3)), floored at min_orientation_sigma_deg.
     orientation_sigma_deg: float | None = None
     min_orientation_sigma_deg: float = 0.1  # deg
-    # Torsion allowance per segment, deg (std about the backbone tangent at each IMU, added to
-    # the orientation noise): PCC has no torsion, real segments twist a little, and what the
-    # model cannot explain must not all become drift. 0 turns it off.
-    torsion_deg: float = TORSION_DEG
+    # Torsion state per IMU (the material's twist about the backbone, which PCC does not have),
+    # a stationary mean-reverting process: std per segment below and at the IMU, deg (0: no
+    # torsion variables, the PCC model exactly), and correlation time, s. See
+    # factors.torsion_factors; the EKF's torsion state is the same model.
+    torsion_deg: float = TORSION_STATE_DEG
+    torsion_time: float = 1.0
     # Random walk of q: per-frame sigma = q_walk * sqrt(dt), rad/sqrt(s).
     q_walk: float = 0.5
     # Random walk of each drift angle: per-frame sigma = drift_walk_deg * sqrt(dt), deg/sqrt(s).
@@ -74,12 +70,11 @@ class GraphParams:
             calibration, self.orientation_sigma_deg, self.min_orientation_sigma_deg
         )
 
-    def orientation_noise(self, calibration: Calibration) -> Array:
-        """Per-IMU residual sigmas (n,) or, with a torsion allowance, covariances (n, 3, 3)."""
-        sigma = self.orientation_sigma(calibration)
-        if self.torsion_deg == 0:
-            return sigma
-        return orientation_covariance(calibration, sigma, self.torsion_deg)
+    def torsion_sigma(self, calibration: Calibration) -> Array:
+        """Stationary torsion std per IMU, rad, shape (n,): IMU i twists with every segment
+        below it and the fraction ``s_i`` of its own."""
+        n = calibration.n
+        return math.radians(self.torsion_deg) * np.sqrt(np.arange(n) + calibration.imu_s**2)
 
 
 @dataclass(frozen=True)
@@ -118,6 +113,7 @@ class GraphState:
     drift: Array  # (n,), rad
     smoother: Any = None  # the gtsam fixed-lag smoother (smoother only)
     block_t: float = math.nan  # smoother timestamp of the current block of frames, s
+    torsion: Array | None = None  # (n,), rad (None: no torsion variables)
 
 
 class _FactorGraphBase(Estimator):
@@ -127,9 +123,24 @@ class _FactorGraphBase(Estimator):
     Params: ClassVar[type] = GraphParams
 
     def _initial_state(self, calibration: Calibration) -> GraphState:
-        self._sigma = self.params.orientation_noise(calibration)
+        self._sigma = self.params.orientation_sigma(calibration)
+        self._torsion = self.params.torsion_deg > 0
+        self._torsion_sigma = self.params.torsion_sigma(calibration)
         n = calibration.n
-        return GraphState(-1, math.nan, gtsam.Values(), (), np.zeros((n, 2)), np.zeros(n))
+        return GraphState(
+            -1,
+            math.nan,
+            gtsam.Values(),
+            (),
+            np.zeros((n, 2)),
+            np.zeros(n),
+            torsion=np.zeros(n) if self._torsion else None,
+        )
+
+    def diagnostic_columns(self) -> list[str]:
+        if not self._torsion:
+            return []
+        return [f"imu{i}_torsion" for i in range(1, self.calibration.n + 1)]
 
     def _const_velocity(self) -> bool:
         if self.params.motion not in ("random-walk", "constant-velocity"):
@@ -150,8 +161,16 @@ class _FactorGraphBase(Estimator):
         n = cal.n
         g = gtsam.NonlinearFactorGraph()
         g.add(
-            F.frame_orientation_factor(k, R_W_imu, cal.R_W_0, cal.imu_s, cal.R_mount, self._sigma)
+            F.frame_orientation_factor(
+                k, R_W_imu, cal.R_W_0, cal.imu_s, cal.R_mount, self._sigma, self._torsion
+            )
         )
+        if self._torsion:
+            sigma0 = math.radians(p.prior_drift_sigma_deg)
+            for i in range(n):
+                s_i = float(self._torsion_sigma[i])
+                for f in F.torsion_factors(i, k, dt, s_i, p.torsion_time, min(sigma0, s_i)):
+                    g.add(f)
         cv = self._const_velocity()
         if dt is None:
             for f in F.prior_factors(
@@ -203,6 +222,8 @@ class _FactorGraphBase(Estimator):
         for i in range(self.calibration.n):
             v.insert(F.q_key(i, k), state.q[i].copy())
             v.insert(F.drift_key(i, k), float(state.drift[i]))
+            if self._torsion:
+                v.insert(F.torsion_key(i, k), float(state.torsion[i]))
             if cv:
                 vel = (
                     state.values.atVector(F.velocity_key(i, state.k))
@@ -217,6 +238,8 @@ class _FactorGraphBase(Estimator):
         keys = [F.q_key(i, k) for i in range(n)] + [F.drift_key(i, k) for i in range(n)]
         if self._const_velocity():
             keys += [F.velocity_key(i, k) for i in range(n)]
+        if self._torsion:
+            keys += [F.torsion_key(i, k) for i in range(n)]
         return keys
 
     def _read(self, values: gtsam.Values, k: int) -> tuple[Array, Array]:
@@ -225,8 +248,19 @@ class _FactorGraphBase(Estimator):
         drift = np.array([values.atDouble(F.drift_key(i, k)) for i in range(n)])
         return q, drift
 
+    def _read_torsion(self, values: gtsam.Values, k: int) -> Array | None:
+        if not self._torsion:
+            return None
+        return np.array([values.atDouble(F.torsion_key(i, k)) for i in range(self.calibration.n)])
+
     def _estimate(
-        self, t: float, q: Array, drift: Array, cov: dict[int, Array] | None, k: int
+        self,
+        t: float,
+        q: Array,
+        drift: Array,
+        cov: dict[int, Array] | None,
+        k: int,
+        torsion: Array | None = None,
     ) -> Estimate:
         n = self.calibration.n
         if cov is None:
@@ -235,7 +269,10 @@ class _FactorGraphBase(Estimator):
         else:
             q_std = np.array([np.sqrt(np.diag(cov[F.q_key(i, k)])) for i in range(n)])
             d_std = np.array([math.sqrt(cov[F.drift_key(i, k)][0, 0]) for i in range(n)])
-        return Estimate(t, q, drift, self.tip(q), q_std=q_std, drift_std=d_std)
+        diag = {}
+        if torsion is not None:
+            diag = {f"imu{i + 1}_torsion": float(torsion[i]) for i in range(n)}
+        return Estimate(t, q, drift, self.tip(q), q_std=q_std, drift_std=d_std, diagnostics=diag)
 
 
 # --------------------------------------------------------------------------------------------
@@ -290,12 +327,14 @@ class GraphEstimator(_FactorGraphBase):
         marg = gtsam.Marginals(remaining, lin_point)
         cov = {key: marg.marginalCovariance(key) for key in new_keys}
         q, drift = self._read(result, k)
-        new = GraphState(k, t, lin_point, prior, q, drift)
-        return new, self._estimate(t, q, drift, cov, k)
+        tors = self._read_torsion(result, k)
+        new = GraphState(k, t, lin_point, prior, q, drift, torsion=tors)
+        return new, self._estimate(t, q, drift, cov, k, tors)
 
 
 def _is_drift(key: int) -> bool:
-    return gtsam.Symbol(key).chr() == ord("d")
+    """A scalar variable (drift or torsion): stored as a double, not a vector."""
+    return gtsam.Symbol(key).chr() in (ord("d"), ord("t"))
 
 
 # --------------------------------------------------------------------------------------------
@@ -326,10 +365,11 @@ class SmootherEstimator(_FactorGraphBase):
         thresholds.insert(("q", np.full(2, self.params.relinearize_threshold)))
         thresholds.insert(("v", np.full(2, self.params.relinearize_threshold)))
         thresholds.insert(("d", np.full(1, self.params.drift_relinearize_threshold)))
+        thresholds.insert(("t", np.full(1, self.params.drift_relinearize_threshold)))
         isam.setRelinearizeThreshold(thresholds)
         isam.relinearizeSkip = self.params.relinearize_skip
         smoother = gtsam.IncrementalFixedLagSmoother(self.params.lag, isam)
-        return GraphState(base.k, base.t, base.values, (), base.q, base.drift, smoother)
+        return replace(base, smoother=smoother)
 
     def _step(self, state: GraphState, t: float, R_W_imu: Array) -> tuple[GraphState, Estimate]:
         if self.params.batch:
@@ -357,8 +397,11 @@ class SmootherEstimator(_FactorGraphBase):
         cov = None
         if self.params.std:
             cov = {key: smoother.marginalCovariance(key) for key in self._frame_keys(k)}
-        new = GraphState(k, t, _subset(est, self._frame_keys(k)), (), q, drift, smoother, block_t)
-        return new, self._estimate(t, q, drift, cov, k)
+        tors = self._read_torsion(est, k)
+        new = GraphState(
+            k, t, _subset(est, self._frame_keys(k)), (), q, drift, smoother, block_t, tors
+        )
+        return new, self._estimate(t, q, drift, cov, k, tors)
 
     def run(
         self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
@@ -417,7 +460,8 @@ class SmootherEstimator(_FactorGraphBase):
             cov = None
             if marg is not None:
                 cov = {key: marg.marginalCovariance(key) for key in self._frame_keys(kk)}
-            rows.append(self._estimate(f.t, q, drift, cov, kk).row())
+            tors = self._read_torsion(result, kk)
+            rows.append(self._estimate(f.t, q, drift, cov, kk, tors).row())
         if frame_of_row:
             kk = max(frame_of_row.values())
             q, drift = self._read(result, kk)
@@ -429,6 +473,7 @@ class SmootherEstimator(_FactorGraphBase):
                 q,
                 drift,
                 self._state.smoother,
+                torsion=self._read_torsion(result, kk),
             )
         return pd.DataFrame(rows)
 
