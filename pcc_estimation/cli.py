@@ -97,6 +97,12 @@ def _estimator_help() -> str:
     lines = []
     for name, cls in ESTIMATORS.items():
         lines.append(f"  {name}: " + cls.assumptions)
+    lines.append(
+        "  all: the straight window is straight and drift-free; board mountings as meta.json "
+        "declares them, or estimated from calibration.bends / calibration.mocap_until (pcc "
+        "calibrate, --calibration); segment lengths as declared; every IMU of a frame read at "
+        "its time t (a shared-bus read skew is not modelled)."
+    )
     return "estimators and their assumptions:\n" + "\n".join(
         textwrap.fill(line, 96, subsequent_indent="      ") for line in lines
     )

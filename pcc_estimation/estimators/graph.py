@@ -282,16 +282,18 @@ class GraphEstimator(_FactorGraphBase):
     Each frame's graph holds that frame's IMU factors, the motion factors from the previous
     frame, and the previous frame's marginal (the linearised graph with the older variables
     eliminated, as a ``LinearContainerFactor``): a recursive, relinearising filter. Warm-started
-    from the last estimate. Assumes PCC without torsion, drift about gravity, Gaussian IMU noise
-    (orientation_sigma_deg, from the calibration window by default) and the random-walk motion
-    and robust drift walk of :class:`GraphParams`.
+    from the last estimate. Assumes PCC bending, drift about gravity, torsion at each IMU as a
+    bounded mean-reverting variable (``torsion_deg``, ``torsion_time``: never booked as drift),
+    Gaussian IMU noise (orientation_sigma_deg, from the calibration window by default) and the
+    random-walk motion and robust drift walk of :class:`GraphParams`. Writes
+    ``imu{i}_torsion`` (rad).
     """
 
     name = "graph"
     assumptions = (
-        "PCC without torsion; drift about gravity following a robust (Cauchy by default) "
-        "random walk; q a "
-        "random walk; one graph per frame with the previous frame's marginal as prior (LM)."
+        "PCC bending; drift about gravity following a robust (Cauchy by default) random walk; "
+        "torsion as a bounded mean-reverting variable (torsion_deg, torsion_time); q a random "
+        "walk; one graph per frame with the previous frame's marginal as prior (LM)."
     )
     Params = GraphParams
 
@@ -344,15 +346,16 @@ class SmootherEstimator(_FactorGraphBase):
     Live: each frame adds its IMU and motion factors; the estimate of the newest frame is
     reported with its marginal standard deviations (``*_std``). Offline with ``batch=True``
     (``run`` only): one graph over the whole recording, solved with Levenberg-Marquardt, every
-    frame smoothed with the past and the future. Same model as :class:`GraphEstimator`.
+    frame smoothed with the past and the future. Same model as :class:`GraphEstimator`
+    (torsion variables included).
     """
 
     name = "smoother"
     assumptions = (
-        "PCC without torsion; drift about gravity following a robust (Cauchy by default) "
-        "random walk; q a "
-        "random walk (or constant velocity); fixed-lag smoothing over `lag` s (ISAM2), or the "
-        "whole recording with batch=1."
+        "PCC bending; drift about gravity following a robust (Cauchy by default) random walk; "
+        "torsion as a bounded mean-reverting variable (torsion_deg, torsion_time); q a random "
+        "walk (or constant velocity); fixed-lag smoothing over `lag` s (ISAM2), or the whole "
+        "recording with batch=1."
     )
     Params = SmootherParams
 

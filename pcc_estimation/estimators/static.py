@@ -373,7 +373,9 @@ class ReferenceEstimator(_ChainEstimator):
     """The seed's Algorithm 1: drift-aware manifold projection by Gauss-Newton, base to tip.
 
     Assumes PCC segments without torsion and IMU drift purely about gravity, and nothing about
-    time: every frame and segment starts afresh from eq. 7 and ``theta = 0``. The gravity axis in
+    time: every frame and segment starts afresh from eq. 7 and ``theta = 0`` (``torsion_deg``
+    > 0 adds the closed form's torsion dead band against the previous frame's drift; the
+    default 0 is Algorithm 1 as printed). The gravity axis in
     the segment base frame comes from the already-corrected chain (exact, conventions.md) rather
     than the seed's eq. 4 previous-step estimate. Writes per segment ``seg{i}_iterations``,
     ``seg{i}_residual`` and ``seg{i}_converged`` (0 where the iteration cap was hit).
@@ -382,7 +384,8 @@ class ReferenceEstimator(_ChainEstimator):
     name = "reference"
     assumptions = (
         "PCC without torsion; drift only about gravity; each frame solved afresh (seed "
-        "Algorithm 1, Gauss-Newton, gain 0.5). Non-convergence is reported per segment."
+        "Algorithm 1, Gauss-Newton, gain 0.5; torsion_deg > 0 adds the closed form's dead "
+        "band). Non-convergence is reported per segment."
     )
     Params = ReferenceParams
 
@@ -529,18 +532,24 @@ def _choose_root(
 class ClosedFormEstimator(_ChainEstimator):
     """Exact one-step drift-aware solution (conventions.md, "Closed form"), base to tip.
 
-    Assumes PCC segments without torsion and IMU drift purely about gravity. Of the two drift
-    angles that explain a reading exactly, it keeps the one nearest the previous estimate (zero
-    at calibration). Where the drift is unobservable from one frame (observability below
-    ``min_observability``, e.g. a horizontal base near straight) it holds the previous drift.
-    Writes ``imu{i}_observability``, ``imu{i}_root_gap`` (rad), ``imu{i}_held`` and
-    ``imu{i}_ambiguous`` per frame. ``run`` is vectorised over frames (same numbers as ``step``).
+    Assumes PCC segments and IMU drift purely about gravity; torsion, which PCC does not
+    have, is tolerated up to ``torsion_deg`` per unit of observability (a dead band: only what
+    exceeds it moves the drift). Each IMU follows one of the two drift angles that explain a
+    reading exactly (its branch, starting with the one nearest zero at calibration) and changes
+    only when the other is nearer the previous estimate by ``switch_margin_deg``. Where the drift
+    is unobservable from one frame (observability below ``min_observability``, e.g. a horizontal
+    base near straight) it holds the previous drift until observability is back above
+    ``resume_observability``. Writes ``imu{i}_observability``, ``imu{i}_root_gap`` (rad),
+    ``imu{i}_held``, ``imu{i}_ambiguous`` and ``imu{i}_branch`` per frame. ``run`` is vectorised
+    over frames (same numbers as ``step``).
     """
 
     name = "closed-form"
     assumptions = (
-        "PCC without torsion; drift only about gravity; exact per-frame solution, root chosen "
-        "by continuity, drift held where unobservable (observability < min_observability)."
+        "PCC; drift only about gravity; exact per-frame solution with a torsion dead band "
+        "(torsion_deg); root kept by continuity with a switch margin (switch_margin_deg); drift "
+        "held where unobservable (observability < min_observability, resumed above "
+        "resume_observability)."
     )
     Params = ClosedFormParams
 
