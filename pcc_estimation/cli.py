@@ -334,9 +334,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                 "residual_deg": np.round(m.residual_deg, 6).tolist(),
                 "frames": m.frames.tolist(),
             }
+            spec = meta.calibration
+            record["bends"] = [
+                {"from": b.start, "to": b.end, "plane_deg": b.plane_deg} for b in spec.bends
+            ]
+            record["mocap_until"] = spec.mocap_until
+            # The mountings are now known: the copy declares them and no windows to estimate
+            # them from again (it may head other recordings of the same arm, live ones too).
             meta = replace(
                 meta,
                 robot=with_mountings(meta.robot, m.R_mount),
+                calibration=replace(spec, bends=(), mocap_until=None),
                 extra={**meta.extra, "mounting_calibration": record},
             )
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -862,8 +870,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--write-meta",
         metavar="PATH",
         help="write a copy of the recording's meta.json with the estimated mountings "
-        "(imu_mount_wxyz, and the estimate under mounting_calibration) to PATH (a .json file, "
-        "or a folder to hold meta.json); never the recording's own",
+        "(imu_mount_wxyz; the estimate and the windows it came from under "
+        "mounting_calibration, the windows themselves dropped) to PATH (a .json file, or a "
+        "folder to hold meta.json); never the recording's own. Use it as --meta of pcc live "
+        "or for other recordings of the same arm.",
     )
     add_common(k)
     k.set_defaults(func=cmd_calibrate)

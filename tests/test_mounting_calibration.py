@@ -147,8 +147,9 @@ def test_missing_windows_are_one_line_errors() -> None:
 
 
 def test_pcc_calibrate_writes_a_meta_that_reprocess_applies(tmp_path, capsys) -> None:
-    """pcc calibrate --write-meta, then a copy of the recording with that meta and its windows
-    removed: pcc reprocess gives the estimates of the auto-calibrated original."""
+    """pcc calibrate --write-meta, then a copy of the recording with that meta (mountings
+    declared, windows dropped): pcc reprocess gives the estimates of the auto-calibrated
+    original."""
     from pcc_estimation.simulate import write_simulation
 
     src = write_simulation(replace(SHORT, mocap_until=None), tmp_path / "rec")
@@ -160,8 +161,8 @@ def test_pcc_calibrate_writes_a_meta_that_reprocess_applies(tmp_path, capsys) ->
     rec = read_recording(src)
     mounts = quat_wxyz_to_matrix(np.array([s["imu_mount_wxyz"] for s in meta["robot"]["segments"]]))
     np.testing.assert_allclose(mounts, calibrate(rec).R_mount, atol=1e-9)
-    # the same frames, the written meta without its bend windows: nothing left to estimate
-    meta["calibration"]["bends"] = []
+    assert meta["calibration"]["bends"] == [] and meta["calibration"]["mocap_until"] is None
+    assert len(meta["mounting_calibration"]["bends"]) == 2
     copy = tmp_path / "copy"
     copy.mkdir()
     shutil.copy(src / "frames.csv", copy / "frames.csv")
