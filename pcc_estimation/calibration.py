@@ -91,8 +91,10 @@ class MountingEstimate:
         ``R_mount_i = Exp(twist_i e_z) R_mount_declared_i`` for ``"bends"``; for ``"mocap"``
         the z component of ``Log(R_mount_i R_mount_declared_i^T)``.
     twist_std : ndarray, shape (n,)
-        Standard deviation of ``twist``, rad (from the residual scatter, with the effective
-        number of independent frames from its lag-1 autocorrelation).
+        Standard deviation of ``twist``, rad: ``"bends"``, the larger of the formal one (the
+        residual scatter, with the effective number of independent frames from its lag-1
+        autocorrelation) and a delete-one-block jackknife over time; ``"mocap"``, the
+        Gauss-Newton one.
     rotation_std : ndarray, shape (n, 3)
         ``"mocap"``: per-axis std of the full mounting, rad (``"bends"``: NaN but the z axis).
     frames : ndarray of int, shape (n,)
@@ -279,6 +281,29 @@ def _effective_count(r: NDArray[np.float64]) -> float:
     return max(1.0, k * (1.0 - rho) / (1.0 + rho))
 
 
+def _block_jackknife_std(J: NDArray[np.float64], r: NDArray[np.float64], blocks: int = 10) -> float:
+    """Std of a 1-D least-squares estimate by a delete-one-block jackknife, linearised.
+
+    Leaving out contiguous block b moves the estimate by ``-(J_b' r_b') / (J_b' J_b')`` (the
+    Gauss-Newton step on the rest); the spread of those moves captures errors that are
+    correlated in time or change over the window (a slow drift during the bends), which the
+    formal std of white residuals does not.
+    """
+    k = len(r)
+    if k < 2 * blocks:
+        return 0.0
+    edges = np.linspace(0, k, blocks + 1).astype(int)
+    Jr_all, JJ_all = float(J @ r), float(J @ J)
+    moves = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        JJ = JJ_all - float(J[a:b] @ J[a:b])
+        if JJ <= 0:
+            return math.inf
+        moves.append(-(Jr_all - float(J[a:b] @ r[a:b])) / JJ)
+    moves = np.array(moves)
+    return float(math.sqrt((blocks - 1) / blocks * np.sum((moves - moves.mean()) ** 2)))
+
+
 def _bend_residuals(
     psi: float,
     R_rep: NDArray[np.float64],
@@ -385,7 +410,8 @@ def estimate_twist_from_bends(
         info = float(J @ J)
         dof = max(len(r) - 1, 1)
         sigma2 = float(r @ r) / dof
-        std[i] = math.sqrt(sigma2 / info * len(r) / _effective_count(r)) if info > 0 else math.inf
+        formal = math.sqrt(sigma2 / info * len(r) / _effective_count(r)) if info > 0 else math.inf
+        std[i] = max(formal, _block_jackknife_std(J, r))
         resid[i] = math.degrees(math.sqrt(float(r @ r) / len(r)))
         R_mount[i] = drift_rotation(psi[i]) @ base.R_mount[i]
         q, _ = rotation_to_q(M, base.imu_s[i])

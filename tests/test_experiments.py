@@ -80,3 +80,20 @@ def test_table1_small_sweep(table1: ModuleType, tmp_path: Path, capsys) -> None:
     assert pct["closed-form"] < pct["baseline"]
     assert pct["reference"] < pct["baseline"]
     assert "closed-form" in capsys.readouterr().out
+
+
+def test_real_world_robustness_quick(tmp_path: Path, capsys) -> None:
+    rw = _load("real_world_robustness")
+    argv = ["--quick", "--out", str(tmp_path), "--estimators", "closed-form", "ekf"]
+    assert rw.main(argv + ["--recordings", "twisted-arm", "--mocap"]) == 0
+    table = pd.read_csv(tmp_path / "robustness.csv")
+    assert set(table.calibration) == {"straight", "bends", "mocap"}
+    by = table.set_index(["calibration", "estimator"]).tip_err_pct
+    for name in ("closed-form", "ekf"):
+        assert by["bends", name] < 1.0 and by["mocap", name] < 1.0
+        assert by["straight", name] > 2.0
+    twists = pd.read_csv(tmp_path / "twists.csv")
+    assert len(twists) == 4 and ((twists.estimate_deg - twists.true_deg).abs() < 0.3).all()
+    assert "Mean tip error" in (tmp_path / "robustness.md").read_text()
+    with pytest.raises(SystemExit):
+        rw.main(["--quick", "--out", str(tmp_path), "--recordings", "nonexistent"])
