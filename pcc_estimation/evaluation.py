@@ -8,8 +8,9 @@ frames hold NaN.
 Truth comes from the recording, in this order of preference (conventions.md, "Metrics"):
 
 1. ``gt_seg{i}_dx, gt_seg{i}_dy`` (simulation): segment tips by forward kinematics with the nominal
-   geometry (``rec.robot.lengths``, ``rec.robot.R_W_0``, base at the origin of W); drift errors
-   where ``gt_imu{i}_drift`` is present too.
+   geometry (``rec.robot.lengths``, or ``gt_seg{i}_length`` where the simulation has them,
+   ``rec.robot.R_W_0``, base at the origin of W); drift errors where ``gt_imu{i}_drift`` is
+   present too.
 2. Motion capture ``mc_seg{i}`` rigid bodies (segment tips, NaN where occluded). The estimated
    shape is then placed at the ``mc_base`` pose of the same frame when that body is present
    (conventions.md, "Calibration": with motion capture ``R_W_0`` comes from the base body), else
@@ -235,7 +236,10 @@ def _truth(rec: Recording) -> _Truth:
     q = rec.gt_q()
     drift = rec.gt_drift()
     if q is not None:
-        pose = forward_kinematics(q, rec.robot.lengths, rec.robot.R_W_0)
+        # Simulated extensible segments carry their true lengths (gt_seg{i}_length).
+        gt_len = [f"gt_seg{i}_length" for i in range(1, n + 1)]
+        lengths = rec.frames[gt_len].to_numpy(float) if rec.has(*gt_len) else rec.robot.lengths
+        pose = forward_kinematics(q, lengths, rec.robot.R_W_0)
         return _Truth(
             source="gt",
             q=q,

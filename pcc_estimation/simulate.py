@@ -56,8 +56,15 @@ reference and no drift: those are errors of the on-board fusion, not of the sens
 
 Tendons (``tendons=True``)
     Three tendons per segment at 0, 120 and 240 deg, radius ``tendon_radius``, lengths
-    ``l_j = L - r (dx cos psi_j + dy sin psi_j)`` plus white noise (std ``tendon_noise``) in
+    ``l_j = L(t) - r (dx cos psi_j + dy sin psi_j)`` plus white noise (std ``tendon_noise``) in
     columns ``tendon{j}_length`` (j = 1..3n, segment by segment), declared in the meta.
+
+Axial compliance and tendon stretch (beyond PCC's fixed lengths)
+    The tendon tension that holds a bend shortens the segment: ``L_i(t) = L_i (1 -
+    shortening_per_rad |q_i|)`` (``gt_seg{i}_length``; positions, motion capture and
+    accelerometers follow it). A loaded tendon stretches, so what its motor reels out reads
+    shorter than its path: ``tendon_stretch_per_rad max(0, dx cos psi_j + dy sin psi_j)``
+    less (m per rad of bending towards it).
 
 Motion capture (``mocap=True``)
     ``mc_base`` at the origin with orientation ``R_W_0`` and ``mc_seg{i}`` at tip frame i
@@ -236,6 +243,10 @@ class Scenario:
         Distance of the tendons from the backbone, m.
     tendon_noise : float
         Std of the tendon length noise, m.
+    shortening_per_rad : float
+        Axial compliance: fraction of each segment's length lost per rad of its bending.
+    tendon_stretch_per_rad : float
+        Stretch of a loaded tendon, m per rad of bending towards it (reads as shorter).
     mocap : bool
         Write motion-capture poses ``mc_base`` and ``mc_seg{i}``.
     mocap_occlusion : float
@@ -305,6 +316,8 @@ class Scenario:
     tendons: bool = True
     tendon_radius: float = 0.03
     tendon_noise: float = 0.0002
+    shortening_per_rad: float = 0.0
+    tendon_stretch_per_rad: float = 0.0
     mocap: bool = True
     mocap_occlusion: float = 0.0
     board_twist_deg: tuple[float, ...] | None = None
@@ -386,6 +399,8 @@ class Scenario:
             "mag_noise",
             "mag_dropout",
             "tendon_noise",
+            "shortening_per_rad",
+            "tendon_stretch_per_rad",
             "board_twist_max_deg",
             "torsion_deg",
             "heading_disturbance_deg",
@@ -758,14 +773,17 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
         names += imu_columns(i + 1)
         blocks.append(quat[:, i])
 
-    pose = forward_kinematics(q, lengths, R_W_0)
+    # Axial compliance: the tension that holds a bend shortens the segment.
+    L_t = lengths[None, :] * (1.0 - sc.shortening_per_rad * np.linalg.norm(q, axis=-1))
+    seg_len = L_t if sc.shortening_per_rad > 0 else lengths
+    pose = forward_kinematics(q, seg_len, R_W_0)
     gyro_bias = np.zeros((n, 3))
     if sc.raw:
         # Sensor noise streams: bias, gyro, accel, mag (drawn in this order).
         gyro_bias = rng_raw.normal(0.0, sc.gyro_bias, (n, 3))
         gyro = _body_rates(R_W_imu, dt) + gyro_bias + rng_raw.normal(0.0, sc.gyro_noise, (N, n, 3))
         p_imu = pose.p_W_i[:, :-1] + np.einsum(
-            "fnab,fnb->fna", pose.R_W_i[:, :-1], segment_translation(q, lengths, imu_s)
+            "fnab,fnb->fna", pose.R_W_i[:, :-1], segment_translation(q, seg_len, imu_s)
         )
         f_W = _second_difference(p_imu, dt) + GRAVITY * E_Z
         R_T = np.swapaxes(R_W_imu, -1, -2)
@@ -785,7 +803,9 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
     if sc.tendons:
         angles = np.radians(TENDON_ANGLES_DEG)
         for i in range(n):
-            lens = tendon_lengths(q[:, i], lengths[i], sc.tendon_radius, angles)
+            lens = tendon_lengths(q[:, i], L_t[:, i], sc.tendon_radius, angles)
+            towards = q[:, i] @ np.stack([np.cos(angles), np.sin(angles)])  # (N, 3), rad
+            lens = lens - sc.tendon_stretch_per_rad * np.maximum(towards, 0.0)
             lens = lens + rng_tendon.normal(0.0, sc.tendon_noise, lens.shape)
             cols = [f"tendon{3 * i + j + 1}_length" for j in range(len(angles))]
             tendon_specs[i] = tuple(
@@ -820,6 +840,9 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
     if sc.torsion_deg > 0:
         names += [f"gt_seg{i + 1}_torsion" for i in range(n)]
         blocks.append(torsion)
+    if sc.shortening_per_rad > 0:
+        names += [f"gt_seg{i + 1}_length" for i in range(n)]
+        blocks.append(L_t)
     if sc.heading_disturbance_deg > 0:
         names.append("gt_heading_disturbance")
         blocks.append(disturbance[:, None])
@@ -966,6 +989,20 @@ SCENARIOS: dict[str, Scenario] = {
         calibration_bend_planes_deg=(0.0, 90.0),
         jumps=(DriftJump(t=90.0, imu=2, angle_deg=20.0),),
         seed=7,
+    ),
+    # Foam segments that shorten under tendon load (issue 8): 0.12 of the length per rad of
+    # bending (6-8 % at 30-40 deg), tendons stretching 0.5 mm per rad, 0.2 mm encoder noise,
+    # random held poses up to 40 deg, 1 deg/min drift and a 25 deg jump. 2401 frames.
+    "extensible-arm": Scenario(
+        name="extensible-arm",
+        duration=120.0,
+        motion="random",
+        hold=8.0,
+        max_bend_deg=40.0,
+        shortening_per_rad=0.12,
+        tendon_stretch_per_rad=0.0005,
+        jumps=(DriftJump(t=60.0, imu=2, angle_deg=25.0),),
+        seed=12,
     ),
 }
 
@@ -1204,6 +1241,20 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
         help="largest bending angle of the calibration bends, deg",
     )
     r.add_argument(
+        "--shortening",
+        type=float,
+        metavar="FRACTION_PER_RAD",
+        default=None,
+        help="axial compliance: fraction of a segment's length lost per rad of its bending",
+    )
+    r.add_argument(
+        "--tendon-stretch",
+        type=float,
+        metavar="M_PER_RAD",
+        default=None,
+        help="stretch of a loaded tendon, m per rad of bending towards it",
+    )
+    r.add_argument(
         "--mocap-until",
         type=float,
         metavar="S",
@@ -1263,6 +1314,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         "bend_duration": "bend_duration",
         "bend_amplitude": "bend_amplitude_deg",
         "mocap_until": "mocap_until",
+        "shortening": "shortening_per_rad",
+        "tendon_stretch": "tendon_stretch_per_rad",
     }
     for arg, key in simple.items():
         if get(arg) is not None:
