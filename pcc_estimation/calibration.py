@@ -51,7 +51,9 @@ from .recording import Recording, RecordingError, RobotSpec
 __all__ = [
     "Calibration",
     "MountingEstimate",
+    "TendonCalibration",
     "calibrate",
+    "calibrate_tendons",
     "calibrate_window",
     "estimate_mounting_from_mocap",
     "estimate_twist_from_bends",
@@ -114,6 +116,80 @@ class MountingEstimate:
 
 
 @dataclass(frozen=True, eq=False)
+class TendonCalibration:
+    """The tendons of the instrumented segments, zeroed on the straight window.
+
+    Under PCC ``l_j = L + B_j q`` with ``B_j = -r_j [cos psi_j, sin psi_j]`` (conventions.md,
+    "Tendons"). In the straight window ``l_j`` should be the declared length; what it reads
+    instead (an encoder zero, pretension stretch) is its ``offset``, subtracted from then on.
+
+    Attributes
+    ----------
+    segments : tuple of int
+        0-based segments with at least one tendon.
+    index : tuple of ndarray of int
+        Per such segment, the positions of its tendons in ``Frame.tendon_lengths``.
+    B : tuple of ndarray, shape (m_i, 2)
+        Per such segment, ``dl/dq``, m/rad.
+    offset : ndarray, shape (m,)
+        Straight-window mean minus the declared segment length, per tendon, m.
+    spread : ndarray, shape (m,)
+        Std of each tendon over the window, m (a quality figure).
+    """
+
+    segments: tuple[int, ...]
+    index: tuple[NDArray[np.intp], ...]
+    B: tuple[NDArray[np.float64], ...]
+    offset: NDArray[np.float64]
+    spread: NDArray[np.float64]
+
+
+def calibrate_tendons(robot: RobotSpec, window: ArrayLike) -> TendonCalibration | None:
+    """Tendon zeros from the straight window (``q = 0``: every tendon at its segment's length).
+
+    Parameters
+    ----------
+    robot : RobotSpec
+    window : array_like, shape (k, m)
+        Tendon lengths of the window's frames in the meta's order, m (NaN rows are skipped).
+
+    Returns
+    -------
+    TendonCalibration or None
+        None if no segment declares tendons or the window holds no complete row.
+    """
+    from .kinematics import tendon_matrix
+
+    window = np.asarray(window, dtype=float)
+    segs, index, Bs, nominal = [], [], [], []
+    j = 0
+    for i, seg in enumerate(robot.segments):
+        m = len(seg.tendons)
+        if m:
+            segs.append(i)
+            index.append(np.arange(j, j + m))
+            Bs.append(
+                tendon_matrix(
+                    [t.radius for t in seg.tendons], np.radians([t.angle_deg for t in seg.tendons])
+                )
+            )
+            nominal += [seg.length] * m
+            j += m
+    if not segs or window.ndim != 2 or window.shape[1] != j:
+        return None
+    rows = window[np.isfinite(window).all(axis=1)]
+    if len(rows) == 0:
+        return None
+    return TendonCalibration(
+        segments=tuple(segs),
+        index=tuple(index),
+        B=tuple(Bs),
+        offset=rows.mean(axis=0) - np.array(nominal),
+        spread=rows.std(axis=0),
+    )
+
+
+@dataclass(frozen=True, eq=False)
 class Calibration:
     """Everything an estimator needs to turn raw reports into world-frame IMU orientations.
 
@@ -144,6 +220,7 @@ class Calibration:
     spread_deg: NDArray[np.float64]
     frames: int
     mounting: MountingEstimate | None = None  # set when the mounting was estimated, not declared
+    tendons: TendonCalibration | None = None  # the tendons' zeros, where the robot has tendons
 
     @property
     def n(self) -> int:
@@ -589,14 +666,16 @@ def calibrate(
     R_W_0 = _mocap_base(recording, mask) if use_mocap_base else None
     base = calibrate_window(recording.quat_wxyz[mask], recording.robot, R_W_0)
     spec = recording.meta.calibration
+    tendons = recording.tendon_lengths()
+    tcal = None if tendons is None else calibrate_tendons(recording.robot, tendons[mask])
     if method == "auto":
         method = "mocap" if spec.mocap_until is not None else "bends" if spec.bends else "straight"
     if method == "straight":
-        return base
+        return replace(base, tendons=tcal)
     if method == "mocap":
         est = estimate_mounting_from_mocap(recording, base)
     else:
         est = estimate_twist_from_bends(recording, base)
     robot = with_mountings(recording.robot, est.R_mount)
     cal = calibrate_window(recording.quat_wxyz[mask], robot, base.R_W_0)
-    return replace(cal, mounting=est)
+    return replace(cal, mounting=est, tendons=tcal)

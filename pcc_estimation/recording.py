@@ -406,6 +406,18 @@ class Recording:
         return p, quat
 
     @property
+    def tendon_columns(self) -> list[str]:
+        """The meta's tendon columns, segment by segment (empty without tendons)."""
+        return [t.column for seg in self.robot.segments for t in seg.tendons]
+
+    def tendon_lengths(self) -> NDArray[np.float64] | None:
+        """Tendon lengths (frames, m) in :attr:`tendon_columns` order, m, or None without."""
+        cols = self.tendon_columns
+        if not cols:
+            return None
+        return self.frames[cols].to_numpy(float)
+
+    @property
     def calibration_mask(self) -> NDArray[np.bool_]:
         """Valid frames of the straight calibration window, shape (frames,)."""
         return self.valid & (self.t <= self.meta.calibration.straight_until)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -22,6 +22,14 @@ from numpy.typing import NDArray
 from ..calibration import Calibration, calibrate
 from ..kinematics import chain_tip_single, forward_kinematics, quat_wxyz_to_matrix
 from ..recording import Recording
+from .lengths import (
+    LengthState,
+    TendonReading,
+    batch_lengths,
+    initial_lengths,
+    tendon_reading,
+    update_lengths,
+)
 
 __all__ = ["Frame", "Estimate", "Estimator", "estimate_columns", "frames_of"]
 
@@ -38,11 +46,15 @@ class Frame:
         Orientation each IMU reports in its own reference (uncalibrated, any norm).
     valid : bool
         False for a frame the reader rejected; estimators then keep their state and return NaN.
+    tendon_lengths : ndarray, shape (m,), optional
+        Tendon lengths, m, in the meta's tendon order (``Recording.tendon_columns``); None
+        where the robot has no tendons or they were not read.
     """
 
     t: float
     quat_wxyz: NDArray[np.float64]
     valid: bool = True
+    tendon_lengths: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,8 +126,14 @@ def estimate_columns(n: int) -> list[str]:
 
 def frames_of(recording: Recording) -> Iterator[Frame]:
     """The recording's frames in order, as :class:`Frame` objects."""
+    tendons = recording.tendon_lengths()
     for k in range(len(recording)):
-        yield Frame(float(recording.t[k]), recording.quat_wxyz[k], bool(recording.valid[k]))
+        yield Frame(
+            float(recording.t[k]),
+            recording.quat_wxyz[k],
+            bool(recording.valid[k]),
+            None if tendons is None else tendons[k],
+        )
 
 
 class Estimator(ABC):
@@ -131,11 +149,15 @@ class Estimator(ABC):
     #: One-paragraph statement of the model assumptions, shown in ``--help``.
     assumptions: ClassVar[str] = ""
     Params: ClassVar[type] = type(None)
+    #: Whether segment lengths from the tendons are filtered over time (a random-walk state)
+    #: or taken per frame (estimators/lengths.py).
+    filters_lengths: ClassVar[bool] = False
 
     def __init__(self, params: Any = None) -> None:
         self.params = self.Params() if params is None else params
         self._calibration: Calibration | None = None
         self._state: Any = None
+        self._lengths: LengthState | None = None
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -150,14 +172,32 @@ class Estimator(ABC):
         """Current state (a frozen dataclass); pass it to :meth:`restore` to go back to it."""
         return self._state
 
-    def restore(self, state: Any) -> None:
-        """Continue from a state previously read from :attr:`state`."""
+    @property
+    def length_state(self) -> LengthState | None:
+        """Segment-length estimates from the tendons (None when they are not used)."""
+        return self._lengths
+
+    def restore(self, state: Any, length_state: LengthState | None = None) -> None:
+        """Continue from a state previously read from :attr:`state` (and
+        :attr:`length_state`)."""
         self._state = state
+        if length_state is not None:
+            self._lengths = length_state
+
+    @property
+    def uses_tendons(self) -> bool:
+        """True when the calibration has tendons and the parameters use them."""
+        return (
+            self._calibration is not None
+            and self._calibration.tendons is not None
+            and bool(getattr(self.params, "use_tendons", False))
+        )
 
     def reset(self, calibration: Calibration) -> None:
         """Start over with a calibration: the robot straight and drift zero."""
         self._calibration = calibration
         self._state = self._initial_state(calibration)
+        self._lengths = initial_lengths(calibration.lengths) if self.uses_tendons else None
 
     # -- estimation ----------------------------------------------------------------------
     def step(self, frame: Frame) -> Estimate:
@@ -166,8 +206,33 @@ class Estimator(ABC):
         if not frame.valid or not np.all(np.isfinite(frame.quat_wxyz)):
             return self._invalid(frame.t)
         R_W_imu = cal.world_orientations(quat_wxyz_to_matrix(frame.quat_wxyz))
-        self._state, est = self._step(self._state, frame.t, R_W_imu)
+        reading = None
+        if self._lengths is not None and frame.tendon_lengths is not None:
+            reading = tendon_reading(cal.tendons, frame.tendon_lengths, cal.lengths, self.params)
+        self._state, est = self._step(self._state, frame.t, R_W_imu, reading)
+        if self._lengths is not None:
+            if reading is not None:
+                self._lengths = update_lengths(
+                    self._lengths,
+                    frame.t,
+                    reading,
+                    est.q,
+                    cal.tendons,
+                    self.params,
+                    self.filters_lengths,
+                )
+            L = self._lengths.L.copy()
+            est = replace(est, lengths=L, tip=self.tip(est.q, L))
         return est
+
+    def lengths_of_batch(self, recording: Recording, q: NDArray[np.float64]) -> Any:
+        """Per-frame segment lengths (F, n) for a vectorised ``run`` of a static estimator, or
+        None when tendons are not used (the same numbers as :meth:`step`)."""
+        tendons = recording.tendon_lengths()
+        if not self.uses_tendons or tendons is None:
+            return None
+        cal = self.calibration
+        return batch_lengths(cal.tendons, tendons, q, cal.lengths, self.params)
 
     def run(
         self,
@@ -212,8 +277,15 @@ class Estimator(ABC):
         """State at calibration (straight, zero drift)."""
 
     @abstractmethod
-    def _step(self, state: Any, t: float, R_W_imu: NDArray[np.float64]) -> tuple[Any, Estimate]:
-        """One frame: ``R_W_imu`` (n, 3, 3) calibrated drifting orientations."""
+    def _step(
+        self,
+        state: Any,
+        t: float,
+        R_W_imu: NDArray[np.float64],
+        tendons: TendonReading | None = None,
+    ) -> tuple[Any, Estimate]:
+        """One frame: ``R_W_imu`` (n, 3, 3) calibrated drifting orientations, and what the
+        tendons say (None without; filters may use its ``q`` as a weak measurement)."""
 
     # -- helpers -------------------------------------------------------------------------
     def _invalid(self, t: float) -> Estimate:
@@ -227,6 +299,7 @@ class Estimator(ABC):
             np.full(3, np.nan),
             q_std=nan if self.has_std else None,
             drift_std=np.full(n, np.nan) if self.has_std else None,
+            lengths=np.full(n, np.nan) if self._lengths is not None else None,
             diagnostics=diag,
             valid=False,
         )
@@ -238,9 +311,13 @@ class Estimator(ABC):
         """Names of the per-frame diagnostic columns this estimator writes."""
         return []
 
-    def tip(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Tip position in W for configurations ``q`` (..., n, 2), m."""
+    def tip(
+        self, q: NDArray[np.float64], lengths: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        """Tip position in W for configurations ``q`` (..., n, 2), m; segment lengths
+        ``lengths`` (..., n), m, or the calibration's."""
         cal = self.calibration
+        L = cal.lengths if lengths is None else lengths
         if np.ndim(q) == 2:  # one frame: the live path
-            return chain_tip_single(q, cal.lengths, cal.R_W_0)
-        return forward_kinematics(q, cal.lengths, cal.R_W_0).tip
+            return chain_tip_single(q, L, cal.R_W_0)
+        return forward_kinematics(q, L, cal.R_W_0).tip

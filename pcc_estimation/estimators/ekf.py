@@ -31,6 +31,7 @@ from ..calibration import TORSION_STATE_DEG, Calibration, orientation_sigma
 from ..factors import imu_residual
 from ..factors.pcc_factors import left_jacobian_inverse
 from .base import Estimate, Estimator
+from .lengths import TendonParams, TendonReading
 
 __all__ = ["EKFParams", "EKFEstimator"]
 
@@ -38,7 +39,7 @@ Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class EKFParams:
+class EKFParams(TendonParams):
     """Noise model of the EKF (densities scale with the frame interval)."""
 
     # IMU orientation noise per axis, deg; None: from the calibration window's scatter.
@@ -93,6 +94,7 @@ class EKFEstimator(Estimator):
     )
     Params: ClassVar[type] = EKFParams
     has_std = True
+    filters_lengths = True
 
     def diagnostic_columns(self) -> list[str]:
         n = self.calibration.n
@@ -118,7 +120,9 @@ class EKFEstimator(Estimator):
         )
         return EKFState(math.nan, np.zeros(4 * n), P0, np.zeros(n))
 
-    def _step(self, state: EKFState, t: float, R_W_imu: Array) -> tuple[EKFState, Estimate]:
+    def _step(
+        self, state: EKFState, t: float, R_W_imu: Array, tendons: TendonReading | None = None
+    ) -> tuple[EKFState, Estimate]:
         cal = self.calibration
         p = self.params
         n = cal.n
@@ -174,6 +178,8 @@ class EKFEstimator(Estimator):
                 R=self._R_blocks[i],
                 residual=lambda z, hx, y=y: y,
             )
+        if tendons is not None and p.tendon_q_sigma_deg > 0:
+            self._tendon_update(kf, tendons)
         x = kf.x[:, 0].copy()
         P = 0.5 * (kf.P + kf.P.T)
         q = x[: 2 * n].reshape(n, 2)
@@ -194,6 +200,28 @@ class EKFEstimator(Estimator):
             drift_std=std[2 * n : 3 * n],
             diagnostics=diag,
         )
+
+    def _tendon_update(self, kf: ExtendedKalmanFilter, tendons: TendonReading) -> None:
+        """The tendons' least-squares q of each instrumented segment as a weak measurement of
+        q_i (linear, Joseph form), gated like the IMUs: a tendon that slipped or binds is
+        skipped, never trusted over the IMUs."""
+        n = self.calibration.n
+        gate = float(chi2.ppf(self.params.gate_probability, 2))
+        for i in range(n):
+            z = tendons.q[i]
+            if not np.all(np.isfinite(z)):
+                continue
+            H = np.zeros((2, 4 * n))
+            H[0, 2 * i] = H[1, 2 * i + 1] = 1.0
+            R = np.eye(2) * tendons.q_var[i]
+            y = z - kf.x[2 * i : 2 * i + 2, 0]
+            S = H @ kf.P @ H.T + R
+            if float(y @ np.linalg.solve(S, y)) > gate:
+                continue
+            K = kf.P @ H.T @ np.linalg.inv(S)
+            kf.x = kf.x + (K @ y).reshape(-1, 1)
+            I_KH = np.eye(4 * n) - K @ H
+            kf.P = I_KH @ kf.P @ I_KH.T + K @ R @ K.T
 
     def _linearize(self, x: Array, R_meas: Array, i: int) -> tuple[Array, Array]:
         """Measurement Jacobian ``H`` (3, 4n) with ``e(x + d) ~ e - H d``, and the residual e.

@@ -27,6 +27,7 @@ from .. import factors as F
 from ..calibration import TORSION_STATE_DEG, Calibration, calibrate, orientation_sigma
 from ..recording import Recording
 from .base import Estimate, Estimator, frames_of
+from .lengths import TendonParams, TendonReading, tendon_reading, update_lengths
 
 __all__ = ["GraphParams", "GraphEstimator", "SmootherParams", "SmootherEstimator"]
 
@@ -34,7 +35,7 @@ Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class GraphParams:
+class GraphParams(TendonParams):
     """Noise model shared by the factor-graph estimators (densities scale with the frame rate)."""
 
     # IMU orientation noise per axis, deg; None: from the calibration window's scatter
@@ -120,6 +121,7 @@ class _FactorGraphBase(Estimator):
     """Frame factors shared by ``graph`` and ``smoother``."""
 
     has_std = True
+    filters_lengths = True
     Params: ClassVar[type] = GraphParams
 
     def _initial_state(self, calibration: Calibration) -> GraphState:
@@ -151,15 +153,30 @@ class _FactorGraphBase(Estimator):
         return self.params.motion == "constant-velocity"
 
     def _frame_factors(
-        self, k: int, dt: float | None, R_W_imu: Array, robust: str | None = None
+        self,
+        k: int,
+        dt: float | None,
+        R_W_imu: Array,
+        robust: str | None = None,
+        tendons: TendonReading | None = None,
     ) -> gtsam.NonlinearFactorGraph:
         """IMU factors of frame k, and motion factors from k-1 (or priors when ``dt`` is None).
 
-        ``robust`` overrides the drift walk's loss (the batch mode starts convex)."""
+        ``robust`` overrides the drift walk's loss (the batch mode starts convex). ``tendons``
+        adds the tendons' q of each instrumented segment as a weak prior on q_i with a Huber
+        loss (bias-tolerant: tendons stretch, slip and bind)."""
         cal = self.calibration
         p = self.params
         n = cal.n
         g = gtsam.NonlinearFactorGraph()
+        if tendons is not None and p.tendon_q_sigma_deg > 0:
+            for i in range(n):
+                if np.all(np.isfinite(tendons.q[i])):
+                    noise = gtsam.noiseModel.Robust.Create(
+                        gtsam.noiseModel.mEstimator.Huber.Create(1.345),
+                        gtsam.noiseModel.Isotropic.Sigma(2, math.sqrt(tendons.q_var[i])),
+                    )
+                    g.add(gtsam.PriorFactorVector(F.q_key(i, k), tendons.q[i].copy(), noise))
         g.add(
             F.frame_orientation_factor(
                 k, R_W_imu, cal.R_W_0, cal.imu_s, cal.R_mount, self._sigma, self._torsion
@@ -297,10 +314,12 @@ class GraphEstimator(_FactorGraphBase):
     )
     Params = GraphParams
 
-    def _step(self, state: GraphState, t: float, R_W_imu: Array) -> tuple[GraphState, Estimate]:
+    def _step(
+        self, state: GraphState, t: float, R_W_imu: Array, tendons: TendonReading | None = None
+    ) -> tuple[GraphState, Estimate]:
         k = state.k + 1
         dt = None if state.k < 0 else max(t - state.t, 1e-6)
-        graph = self._frame_factors(k, dt, R_W_imu)
+        graph = self._frame_factors(k, dt, R_W_imu, tendons=tendons)
         values = self._initial_values(state, k)
         if state.k >= 0:
             for f in state.prior:
@@ -374,12 +393,14 @@ class SmootherEstimator(_FactorGraphBase):
         smoother = gtsam.IncrementalFixedLagSmoother(self.params.lag, isam)
         return replace(base, smoother=smoother)
 
-    def _step(self, state: GraphState, t: float, R_W_imu: Array) -> tuple[GraphState, Estimate]:
+    def _step(
+        self, state: GraphState, t: float, R_W_imu: Array, tendons: TendonReading | None = None
+    ) -> tuple[GraphState, Estimate]:
         if self.params.batch:
             raise RuntimeError("smoother with batch=1 works offline only: use run()")
         k = state.k + 1
         dt = None if state.k < 0 else max(t - state.t, 1e-6)
-        graph = self._frame_factors(k, dt, R_W_imu)
+        graph = self._frame_factors(k, dt, R_W_imu, tendons=tendons)
         values = self._initial_values(state, k)
         block_t = t if k % max(self.params.marginalize_every, 1) == 0 else state.block_t
         stamps = {key: block_t for key in self._frame_keys(k)}
@@ -430,6 +451,7 @@ class SmootherEstimator(_FactorGraphBase):
         convex = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         frame_of_row: dict[int, int] = {}
+        readings: dict[int, TendonReading | None] = {}
         k = -1
         t_prev = math.nan
         for row, f in enumerate(frames_of(recording)):
@@ -439,9 +461,15 @@ class SmootherEstimator(_FactorGraphBase):
             frame_of_row[row] = k
             dt = None if k == 0 else max(f.t - t_prev, 1e-6)
             R_W_imu = cal.world_orientations(R_all[row])
-            graph.push_back(self._frame_factors(k, dt, R_W_imu))
+            reading = None
+            if self._lengths is not None and f.tendon_lengths is not None:
+                reading = tendon_reading(cal.tendons, f.tendon_lengths, cal.lengths, self.params)
+            readings[row] = reading
+            graph.push_back(self._frame_factors(k, dt, R_W_imu, tendons=reading))
             if self.params.robust != "huber":
-                convex.push_back(self._frame_factors(k, dt, R_W_imu, robust="huber"))
+                convex.push_back(
+                    self._frame_factors(k, dt, R_W_imu, robust="huber", tendons=reading)
+                )
             v = self._initial_values(state, k)
             if np.all(np.isfinite(q0[row])) and np.all(np.isfinite(d0[row])):
                 for i in range(n):
@@ -464,7 +492,15 @@ class SmootherEstimator(_FactorGraphBase):
             if marg is not None:
                 cov = {key: marg.marginalCovariance(key) for key in self._frame_keys(kk)}
             tors = self._read_torsion(result, kk)
-            rows.append(self._estimate(f.t, q, drift, cov, kk, tors).row())
+            est = self._estimate(f.t, q, drift, cov, kk, tors)
+            if self._lengths is not None:  # the same length filter as step(), frame by frame
+                if readings[row] is not None:
+                    self._lengths = update_lengths(
+                        self._lengths, f.t, readings[row], q, cal.tendons, self.params, True
+                    )
+                L = self._lengths.L.copy()
+                est = replace(est, lengths=L, tip=self.tip(q, L))
+            rows.append(est.row())
         if frame_of_row:
             kk = max(frame_of_row.values())
             q, drift = self._read(result, kk)

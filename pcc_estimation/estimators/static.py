@@ -27,6 +27,7 @@ from ..kinematics import (
 )
 from ..recording import Recording
 from .base import Estimate, Estimator
+from .lengths import TendonParams, TendonReading
 
 __all__ = [
     "baseline_q",
@@ -118,7 +119,9 @@ class _ChainEstimator(Estimator):
         R_W_imu, ok = _world_orientations(recording, cal)
         return cal, R_W_imu, ok
 
-    def _step(self, state: ChainState, t: float, R_W_imu: Array) -> tuple[ChainState, Estimate]:
+    def _step(
+        self, state: ChainState, t: float, R_W_imu: Array, tendons: TendonReading | None = None
+    ) -> tuple[ChainState, Estimate]:
         # The live path: one frame, scalar-lean helpers (numpy's per-call overhead dominates
         # 3x3 work); ``run`` overrides use the vectorised kernels, and the tests hold both to
         # the same numbers.
@@ -148,6 +151,11 @@ class _ChainEstimator(Estimator):
         return new, Estimate(t, q, drift, p, diagnostics=diag)
 
 
+@dataclass(frozen=True)
+class BaselineParams(TendonParams):
+    """Parameters of the baseline: only how it uses tendon lengths."""
+
+
 class BaselineEstimator(_ChainEstimator):
     """Drift-blind baseline (seed ref [10], eq. 7).
 
@@ -161,6 +169,7 @@ class BaselineEstimator(_ChainEstimator):
         "No drift model: relative IMU readings are taken as pure PCC bends (seed eq. 7). "
         "Heading drift becomes shape error."
     )
+    Params = BaselineParams
 
     def _solve(self, M, g, s, i, state):
         return baseline_q(M, s), 0.0, {}
@@ -180,14 +189,14 @@ class BaselineEstimator(_ChainEstimator):
         drift = np.where(ok[:, None], 0.0, np.full((F, n), np.nan))
         if ok.any():
             self._state = ChainState(q[ok][-1].copy(), np.zeros(n))
-        return _frame_table(recording, cal, q, drift, {})
+        return _frame_table(recording, cal, q, drift, {}, self.lengths_of_batch(recording, q))
 
 
 # --------------------------------------------------------------------------------------------
 # Reference: seed Algorithm 1 (Gauss-Newton on [dx, dy, theta], gain 0.5)
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class ReferenceParams:
+class ReferenceParams(TendonParams):
     """Parameters of the seed's Algorithm 1."""
 
     gain: float = 0.5  # step gain alpha of seed eq. 10
@@ -462,7 +471,7 @@ def remove_drift(M: Array, g: Array, theta: Array) -> Array:
 
 
 @dataclass(frozen=True)
-class ClosedFormParams:
+class ClosedFormParams(TendonParams):
     """Parameters of the closed-form estimator."""
 
     # Observability is hypot(A, B) / 2, dimensionless in [0, 1]. Below min_observability the
@@ -669,7 +678,9 @@ class ClosedFormEstimator(_ChainEstimator):
             self._state = last
         else:
             diag_full = {k: np.full(F, np.nan) for k in self.diagnostic_columns()}
-        return _frame_table(recording, cal, q, drift, diag_full)
+        return _frame_table(
+            recording, cal, q, drift, diag_full, self.lengths_of_batch(recording, q)
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -682,9 +693,15 @@ def _world_orientations(recording: Recording, cal: Calibration) -> tuple[Array, 
 
 
 def _frame_table(
-    recording: Recording, cal: Calibration, q: Array, drift: Array, diag: dict[str, Array]
+    recording: Recording,
+    cal: Calibration,
+    q: Array,
+    drift: Array,
+    diag: dict[str, Array],
+    lengths: Array | None = None,
 ):
-    """Estimate-format table from batch results (rows with NaN q are invalid)."""
+    """Estimate-format table from batch results (rows with NaN q are invalid); ``lengths``
+    (F, n), m, from the tendons, or the calibration's."""
     import pandas as pd
 
     from ..kinematics import forward_kinematics
@@ -692,8 +709,9 @@ def _frame_table(
     F, n = q.shape[:2]
     ok = np.isfinite(q).all(axis=(1, 2))
     tip = np.full((F, 3), np.nan)
+    L = cal.lengths if lengths is None else lengths[ok]
     if ok.any():
-        tip[ok] = forward_kinematics(q[ok], cal.lengths, cal.R_W_0).tip
+        tip[ok] = forward_kinematics(q[ok], L, cal.R_W_0).tip
     cols: dict[str, Array] = {"t": recording.t}
     for i in range(n):
         cols[f"seg{i + 1}_dx"] = q[:, i, 0]
@@ -701,6 +719,9 @@ def _frame_table(
     for i in range(n):
         cols[f"imu{i + 1}_drift"] = drift[:, i]
     cols["tip_x"], cols["tip_y"], cols["tip_z"] = tip.T
+    if lengths is not None:
+        for i in range(n):
+            cols[f"seg{i + 1}_length"] = np.where(ok, lengths[:, i], np.nan)
     cols.update(diag)
     cols["valid"] = ok.astype(float)
     return pd.DataFrame(cols)
