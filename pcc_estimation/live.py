@@ -19,12 +19,12 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from .calibration import calibrate_window
+from .calibration import calibrate_tendons, calibrate_window
 from .control import ControllerParams, TendonMap, control_step, target_at
 from .drivers.imu import ImuStream
 from .drivers.imu_protocol import ImuFrame
@@ -99,7 +99,9 @@ def run_live(
         turns them into the orientations that are recorded and estimated; the raw signals are
         recorded too.
     motors : TendonMotors, optional
-        Present tendon lengths are read every frame and recorded as ``tendon{j}_length``.
+        Present tendon lengths are read every frame and recorded as ``tendon{j}_length``; where
+        the robot's meta declares those columns as its tendons, estimators get them too (their
+        zeros from the calibration window) and estimate segment lengths from them.
     view : ShapeView, optional
         Offered every estimate (never waits for it).
     control : ShapeLoop, optional
@@ -113,8 +115,13 @@ def run_live(
     columns = ["t", *[c for i in range(1, n + 1) for c in imu_columns(i)]]
     if raw:
         columns += [f"imu{i}_{s}{a}" for i in range(1, n + 1) for s in "gam" for a in "xyz"]
+    tendon_of: list[int] | None = None  # position in the motors' reading of each meta tendon
     if motors is not None:
-        columns += [f"tendon{j}_length" for j in range(1, len(motors.ids) + 1)]
+        motor_cols = [f"tendon{j}_length" for j in range(1, len(motors.ids) + 1)]
+        columns += motor_cols
+        wanted = [t.column for seg in robot.segments for t in seg.tendons]
+        if wanted and all(c in motor_cols for c in wanted):
+            tendon_of = [motor_cols.index(c) for c in wanted]
     columns += ["host_t", "mcu_seq"]
     filters = [MahonyFilter() for _ in range(n)] if raw else []
     last_t = 0.0
@@ -161,7 +168,11 @@ def run_live(
                     ]
                     quat = matrix_to_quat_wxyz(np.array(R))
                 last_t = t
-                frame = Frame(t, quat)
+                lengths = None
+                if motors is not None:
+                    lengths = motors.read_lengths()
+                tendons = None if tendon_of is None else lengths[tendon_of]
+                frame = Frame(t, quat, tendon_lengths=tendons)
                 if recorder is not None:
                     row = {"t": t, "host_t": f.host_time, "mcu_seq": float(f.seq)}
                     for i in range(n):
@@ -172,8 +183,8 @@ def run_live(
                                     f"imu{i + 1}_{s}{a}": float(v[i, j])
                                     for j, a in enumerate("xyz")
                                 }
-                    if motors is not None:
-                        for j, length in enumerate(motors.read_lengths().tolist(), start=1):
+                    if lengths is not None:
+                        for j, length in enumerate(lengths.tolist(), start=1):
                             row[f"tendon{j}_length"] = length
                     recorder.write(row)
                 if not calibrated:
@@ -183,7 +194,11 @@ def run_live(
                     # Window complete: calibrate from exactly the frames reprocessing will use,
                     # then estimate them (late) and this one, in order.
                     window = np.array([p.quat_wxyz for p, _ in pending if p.t <= calibration_s])
-                    estimator.reset(calibrate_window(window, robot))
+                    cal = calibrate_window(window, robot)
+                    if tendon_of is not None:  # the tendons' zeros, from the same window
+                        zeros = [p.tendon_lengths for p, _ in pending if p.t <= calibration_s]
+                        cal = replace(cal, tendons=calibrate_tendons(robot, np.array(zeros)))
+                    estimator.reset(cal)
                     calibrated = True
                     todo, pending = pending, []
                 else:
