@@ -50,7 +50,10 @@ class TendonParams:
     # Std of one tendon length against the PCC model, mm: encoder noise plus what stretch and
     # friction leave over.
     tendon_sigma_mm: float = 0.5
-    length_walk: float = 0.05  # filters: random walk of a segment length, m/sqrt(s)
+    # Filters: random walk of a segment length, m/sqrt(s). Lengths change as fast as the bending
+    # that loads them (6-8 % of 0.375 m within a 2 s move), so this is loose: the filter follows
+    # the tendons within a frame and smooths only what is faster than that.
+    length_walk: float = 0.01
     # Filters: std of the tendons' least-squares q as a measurement of q, deg (0: not used).
     tendon_q_sigma_deg: float = 5.0
 
