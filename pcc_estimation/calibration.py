@@ -135,6 +135,12 @@ class TendonCalibration:
         Straight-window mean minus the declared segment length, per tendon, m.
     spread : ndarray, shape (m,)
         Std of each tendon over the window, m (a quality figure).
+    solve : tuple of ndarray
+        Per such segment, the least-squares inverse: ``[L, dx, dy] = solve @ l`` with three or
+        more tendons, ``[dx, dy] = solve @ (l - L_declared)`` with fewer (fixed: precomputed).
+    q_gain : ndarray, shape (k,)
+        Per such segment, the largest diagonal entry of the ``q`` block of ``(A^T A)^-1``:
+        the tendon-derived q's variance per unit tendon variance, rad^2/m^2.
     """
 
     segments: tuple[int, ...]
@@ -142,6 +148,9 @@ class TendonCalibration:
     B: tuple[NDArray[np.float64], ...]
     offset: NDArray[np.float64]
     spread: NDArray[np.float64]
+    solve: tuple[NDArray[np.float64], ...] = ()
+    q_gain: NDArray[np.float64] | None = None
+    B_mean: tuple[tuple[float, float], ...] = ()  # per such segment, the mean row of B, m/rad
 
 
 def calibrate_tendons(robot: RobotSpec, window: ArrayLike) -> TendonCalibration | None:
@@ -180,12 +189,21 @@ def calibrate_tendons(robot: RobotSpec, window: ArrayLike) -> TendonCalibration 
     rows = window[np.isfinite(window).all(axis=1)]
     if len(rows) == 0:
         return None
+    solve, gain = [], []
+    for B in Bs:
+        A = np.hstack([np.ones((len(B), 1)), B]) if len(B) >= 3 else B
+        solve.append(np.linalg.pinv(A))
+        cov = np.linalg.pinv(A.T @ A)
+        gain.append(float(np.max(np.diag(cov)[-2:])))
     return TendonCalibration(
         segments=tuple(segs),
         index=tuple(index),
         B=tuple(Bs),
         offset=rows.mean(axis=0) - np.array(nominal),
         spread=rows.std(axis=0),
+        solve=tuple(solve),
+        q_gain=np.array(gain),
+        B_mean=tuple((float(B[:, 0].mean()), float(B[:, 1].mean())) for B in Bs),
     )
 
 

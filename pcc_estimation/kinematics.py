@@ -43,6 +43,7 @@ __all__ = [
     "tendon_matrix",
     "tendon_lengths",
     "q_from_tendon_lengths",
+    "quat_wxyz_to_matrix_single",
 ]
 
 E_Z = np.array([0.0, 0.0, 1.0])
@@ -414,6 +415,25 @@ def sinc_cosc_single(d2: float) -> tuple[float, float, float]:
         return S, Cc, 1.0 - d2 * Cc
     D = math.sqrt(d2)
     return math.sin(D) / D, 2.0 * math.sin(0.5 * D) ** 2 / d2, math.cos(D)
+
+
+def quat_wxyz_to_matrix_single(quat_wxyz: Array) -> Array:
+    """:func:`quat_wxyz_to_matrix` of one frame's few quaternions (n, 4) -> (n, 3, 3), in
+    scalar arithmetic (the live path: a third of the vectorised form's time for n = 2)."""
+    out = []
+    for w, x, y, z in quat_wxyz.tolist():
+        s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w * s, x * s, y * s, z * s
+        xx, yy, zz = x * x, y * y, z * z
+        xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+        out.append(
+            [
+                [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)],
+                [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)],
+                [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)],
+            ]
+        )
+    return np.array(out)
 
 
 def segment_pose_single(dx: float, dy: float, length: float) -> tuple[Array, Array]:

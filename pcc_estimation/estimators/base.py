@@ -20,7 +20,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ..calibration import Calibration, calibrate
-from ..kinematics import chain_tip_single, forward_kinematics, quat_wxyz_to_matrix
+from ..kinematics import chain_tip_single, forward_kinematics, quat_wxyz_to_matrix_single
 from ..recording import Recording
 from .lengths import (
     LengthState,
@@ -152,6 +152,8 @@ class Estimator(ABC):
     #: Whether segment lengths from the tendons are filtered over time (a random-walk state)
     #: or taken per frame (estimators/lengths.py).
     filters_lengths: ClassVar[bool] = False
+    #: Whether the estimator takes the tendons' own q as a (weak) measurement.
+    uses_tendon_q: ClassVar[bool] = False
 
     def __init__(self, params: Any = None) -> None:
         self.params = self.Params() if params is None else params
@@ -205,10 +207,12 @@ class Estimator(ABC):
         cal = self.calibration
         if not frame.valid or not np.all(np.isfinite(frame.quat_wxyz)):
             return self._invalid(frame.t)
-        R_W_imu = cal.world_orientations(quat_wxyz_to_matrix(frame.quat_wxyz))
+        R_W_imu = cal.world_orientations(quat_wxyz_to_matrix_single(frame.quat_wxyz))
         reading = None
         if self._lengths is not None and frame.tendon_lengths is not None:
-            reading = tendon_reading(cal.tendons, frame.tendon_lengths, cal.lengths, self.params)
+            reading = tendon_reading(
+                cal.tendons, frame.tendon_lengths, cal.lengths, self.params, self.uses_tendon_q
+            )
         self._state, est = self._step(self._state, frame.t, R_W_imu, reading)
         if self._lengths is not None:
             if reading is not None:

@@ -95,6 +95,7 @@ class EKFEstimator(Estimator):
     Params: ClassVar[type] = EKFParams
     has_std = True
     filters_lengths = True
+    uses_tendon_q = True
 
     def diagnostic_columns(self) -> list[str]:
         n = self.calibration.n
@@ -107,6 +108,7 @@ class EKFEstimator(Estimator):
         sig = orientation_sigma(calibration, p.orientation_sigma_deg, p.min_orientation_sigma_deg)
         self._R_blocks = [np.eye(3) * s * s for s in sig]
         self._gate = float(chi2.ppf(p.gate_probability, 3))
+        self._gate2 = float(chi2.ppf(p.gate_probability, 2))
         self._kf = ExtendedKalmanFilter(dim_x=4 * n, dim_z=3)
         # IMU i twists with every segment below it and the fraction s_i of its own.
         self._torsion_var = math.radians(p.torsion_deg) ** 2 * (np.arange(n) + calibration.imu_s**2)
@@ -203,25 +205,27 @@ class EKFEstimator(Estimator):
 
     def _tendon_update(self, kf: ExtendedKalmanFilter, tendons: TendonReading) -> None:
         """The tendons' least-squares q of each instrumented segment as a weak measurement of
-        q_i (linear, Joseph form), gated like the IMUs: a tendon that slipped or binds is
-        skipped, never trusted over the IMUs."""
+        q_i, gated like the IMUs: a tendon that slipped or binds is skipped, never trusted over
+        the IMUs. The measurement picks two states, so the update is written out on that block
+        (``S = P_qq + R``, ``K = P[:, q] S^-1``, ``P -= K S K^T``)."""
         n = self.calibration.n
-        gate = float(chi2.ppf(self.params.gate_probability, 2))
+        gate = self._gate2
+        x, P = kf.x[:, 0].copy(), kf.P.copy()
         for i in range(n):
             z = tendons.q[i]
-            if not np.all(np.isfinite(z)):
+            if not (math.isfinite(z[0]) and math.isfinite(z[1])):
                 continue
-            H = np.zeros((2, 4 * n))
-            H[0, 2 * i] = H[1, 2 * i + 1] = 1.0
-            R = np.eye(2) * tendons.q_var[i]
-            y = z - kf.x[2 * i : 2 * i + 2, 0]
-            S = H @ kf.P @ H.T + R
-            if float(y @ np.linalg.solve(S, y)) > gate:
+            sl = slice(2 * i, 2 * i + 2)
+            S = P[sl, sl] + np.eye(2) * tendons.q_var[i]
+            y = z - x[sl]
+            S_inv = np.linalg.inv(S)
+            if float(y @ S_inv @ y) > gate:
                 continue
-            K = kf.P @ H.T @ np.linalg.inv(S)
-            kf.x = kf.x + (K @ y).reshape(-1, 1)
-            I_KH = np.eye(4 * n) - K @ H
-            kf.P = I_KH @ kf.P @ I_KH.T + K @ R @ K.T
+            K = P[:, sl] @ S_inv
+            x = x + K @ y
+            P = P - K @ S @ K.T
+        kf.x = x.reshape(-1, 1)
+        kf.P = 0.5 * (P + P.T)
 
     def _linearize(self, x: Array, R_meas: Array, i: int) -> tuple[Array, Array]:
         """Measurement Jacobian ``H`` (3, 4n) with ``e(x + d) ~ e - H d``, and the residual e.

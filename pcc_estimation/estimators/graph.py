@@ -123,6 +123,7 @@ class _FactorGraphBase(Estimator):
     has_std = True
     filters_lengths = True
     Params: ClassVar[type] = GraphParams
+    uses_tendon_q = True
 
     def _initial_state(self, calibration: Calibration) -> GraphState:
         self._sigma = self.params.orientation_sigma(calibration)

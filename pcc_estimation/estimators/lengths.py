@@ -82,32 +82,32 @@ def initial_lengths(nominal: Array) -> LengthState:
 
 
 def tendon_reading(
-    tc: TendonCalibration, lengths: Array, L_nominal: Array, params: TendonParams
+    tc: TendonCalibration,
+    lengths: Array,
+    L_nominal: Array,
+    params: TendonParams,
+    with_q: bool = True,
 ) -> TendonReading | None:
-    """The tendons' least-squares ``q`` per instrumented segment, or None without tendons."""
+    """What one frame's tendons say: lengths minus their zeros and (``with_q``) each
+    instrumented segment's least-squares ``q``; None when tendons are not used."""
     if lengths is None or not params.use_tendons:
         return None
-    lengths = np.asarray(lengths, dtype=float)
-    corrected = lengths - tc.offset
+    corrected = np.asarray(lengths, dtype=float) - tc.offset
     n = len(L_nominal)
     q = np.full((n, 2), np.nan)
     q_var = np.full(n, np.nan)
-    sigma = params.tendon_sigma_mm * 1e-3
-    base = math.radians(params.tendon_q_sigma_deg) ** 2
-    for i, idx, B in zip(tc.segments, tc.index, tc.B, strict=True):
-        l_i = corrected[idx]
-        if not np.all(np.isfinite(l_i)):
-            continue
-        if len(idx) >= 3:
-            A = np.hstack([np.ones((len(idx), 1)), B])
-            sol, *_ = np.linalg.lstsq(A, l_i, rcond=None)
-            q[i] = sol[1:]
-            cov = np.linalg.pinv(A.T @ A)[1:, 1:] * sigma**2
-        else:
-            sol, *_ = np.linalg.lstsq(B, l_i - L_nominal[i], rcond=None)
-            q[i] = sol
-            cov = np.linalg.pinv(B.T @ B) * sigma**2
-        q_var[i] = base + float(np.max(np.diag(cov)))
+    if with_q and params.tendon_q_sigma_deg > 0:
+        sigma2 = (params.tendon_sigma_mm * 1e-3) ** 2
+        base = math.radians(params.tendon_q_sigma_deg) ** 2
+        for k, (i, idx) in enumerate(zip(tc.segments, tc.index, strict=True)):
+            l_i = corrected[idx]
+            if not np.all(np.isfinite(l_i)):
+                continue
+            if len(idx) >= 3:
+                q[i] = (tc.solve[k] @ l_i)[1:]
+            else:
+                q[i] = tc.solve[k] @ (l_i - L_nominal[i])
+            q_var[i] = base + float(tc.q_gain[k]) * sigma2
     return TendonReading(q, q_var, corrected)
 
 
@@ -120,21 +120,26 @@ def update_lengths(
     params: TendonParams,
     filtered: bool,
 ) -> LengthState:
-    """One frame's lengths: per segment ``mean(l_j - B_j q_hat)``, filtered or as measured."""
+    """One frame's lengths: per segment ``mean(l_j - B_j q_hat)``, filtered or as measured.
+
+    Scalar arithmetic per segment (the live path: a few microseconds, not numpy calls)."""
     L = state.L.copy()
     var = state.var.copy()
     dt = 0.0 if not math.isfinite(state.t) else max(t - state.t, 0.0)
     sigma2 = (params.tendon_sigma_mm * 1e-3) ** 2
-    for i, idx, B in zip(tc.segments, tc.index, tc.B, strict=True):
-        l_i = reading.corrected[idx]
-        if not (np.all(np.isfinite(l_i)) and np.all(np.isfinite(q_hat[i]))):
+    walk2 = params.length_walk**2 * dt
+    for i, idx, (b0, b1) in zip(tc.segments, tc.index, tc.B_mean, strict=True):
+        m = len(idx)
+        total = float(reading.corrected[idx].sum())
+        q0, q1 = float(q_hat[i, 0]), float(q_hat[i, 1])
+        z = total / m - (b0 * q0 + b1 * q1)
+        if not math.isfinite(z):
             continue
-        z = float(np.mean(l_i - B @ q_hat[i]))
-        r = sigma2 / len(idx)
+        r = sigma2 / m
         if not filtered:
             L[i], var[i] = z, r
             continue
-        p = var[i] + params.length_walk**2 * dt
+        p = float(var[i]) + walk2
         k = p / (p + r)
         L[i] = L[i] + k * (z - L[i])
         var[i] = (1.0 - k) * p
