@@ -100,8 +100,10 @@ def _estimator_help() -> str:
     lines.append(
         "  all: the straight window is straight and drift-free; board mountings as meta.json "
         "declares them, or estimated from calibration.bends / calibration.mocap_until (pcc "
-        "calibrate, --calibration); segment lengths as declared; every IMU of a frame read at "
-        "its time t (a shared-bus read skew is not modelled)."
+        "calibrate, --calibration); segment lengths from the tendon encoders where meta.json "
+        "declares a segment's tendons (zeroed on the straight window; use_tendons=0: as "
+        "declared), else as declared; every IMU of a frame read at its time t (a shared-bus "
+        "read skew is not modelled)."
     )
     return "estimators and their assumptions:\n" + "\n".join(
         textwrap.fill(line, 96, subsequent_indent="      ") for line in lines

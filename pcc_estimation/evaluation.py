@@ -819,12 +819,18 @@ def plot_shapes(
         q = estimate_q(est, rec.n)
         lengths = estimate_lengths(est, rec.robot.lengths)
         shapes[label] = (_estimate_ok(rec, est, q, lengths) & base_ok, q, lengths)
+    gt_len = [f"gt_seg{i}_length" for i in range(1, rec.n + 1)]
+    truth_lengths = (
+        rec.frames[gt_len].to_numpy(float)
+        if rec.has(*gt_len)
+        else np.broadcast_to(rec.robot.lengths, (len(rec), rec.n))
+    )
     for k, time in enumerate(times):
         ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
         f = int(np.argmin(np.abs(valid_t - time)))
         drawn = []
         if truth.q is not None:
-            pts = backbone_points(truth.q[f], rec.robot.lengths, truth.R_W_0[f], truth.p_W_0[f])
+            pts = backbone_points(truth.q[f], truth_lengths[f], truth.R_W_0[f], truth.p_W_0[f])
             ax.plot(*pts.T, color="k", lw=3.5, alpha=0.8, label="truth")
             drawn.append(pts)
         else:

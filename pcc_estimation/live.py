@@ -218,7 +218,7 @@ def run_live(
                             header_written = True
                         est_file.write(",".join(_cell(v) for v in row.values()) + "\n")
                     if view is not None:
-                        view.offer(est.t, est.q)
+                        view.offer(est.t, est.q, est.lengths)
                     if control is not None and calibrated and received is f:
                         control.act(est)
                     if status is not None and time.monotonic() - last_report > report_every:

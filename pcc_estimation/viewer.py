@@ -42,8 +42,8 @@ def _run(q: mp.Queue, lengths: NDArray, R_W_0: NDArray, png: str | None) -> None
         item = q.get()
         if item is None:
             break
-        t, q_hat = item
-        pts = backbone_points(q_hat, lengths, R_W_0)
+        t, q_hat, L = item
+        pts = backbone_points(q_hat, lengths if L is None else L, R_W_0)
         line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
         title.set_text(f"t = {t:.2f} s")
         if png:
@@ -65,10 +65,12 @@ class ShapeView:
         )
         self._proc.start()
 
-    def offer(self, t: float, q: NDArray) -> None:
-        """The estimate at t (q: (n, 2), rad), dropped if the view is still busy."""
+    def offer(self, t: float, q: NDArray, lengths: NDArray | None = None) -> None:
+        """The estimate at t (q: (n, 2), rad; segment lengths (n,), m, where estimated),
+        dropped if the view is still busy."""
+        L = None if lengths is None else np.asarray(lengths)
         try:
-            self._q.put_nowait((t, np.asarray(q)))
+            self._q.put_nowait((t, np.asarray(q), L))
         except queue.Full:
             self.skipped += 1
 

@@ -70,7 +70,8 @@ class Estimate:
     drift : ndarray, shape (n,)
         Drift angle per IMU about gravity, rad (zeros for drift-blind estimators).
     tip : ndarray, shape (3,)
-        Last segment tip in W, m.
+        Last segment tip in W, m (an estimator's ``_step`` may leave it None: :meth:`Estimator.step`
+        then fills it in, with the tendon lengths where they are used).
     q_std, drift_std : ndarray or None
         Marginal standard deviations where the estimator has them, rad.
     lengths : ndarray, shape (n,), or None
@@ -227,6 +228,8 @@ class Estimator(ABC):
                 )
             L = self._lengths.L.copy()
             est = replace(est, lengths=L, tip=self.tip(est.q, L))
+        elif est.tip is None:
+            est = replace(est, tip=self.tip(est.q))
         return est
 
     def lengths_of_batch(self, recording: Recording, q: NDArray[np.float64]) -> Any:

@@ -193,39 +193,47 @@ class EKFEstimator(Estimator):
         diag = {f"imu{i + 1}_gated": flags[i] for i in range(n)}
         diag |= {f"imu{i + 1}_jump": jumps[i] for i in range(n)}
         diag |= {f"imu{i + 1}_torsion": float(x[3 * n + i]) for i in range(n)}
-        return new, Estimate(
-            t,
-            q.copy(),
-            drift.copy(),
-            self.tip(q),
-            q_std=std[: 2 * n].reshape(n, 2),
-            drift_std=std[2 * n : 3 * n],
-            diagnostics=diag,
+        return (
+            new,
+            Estimate(
+                t,
+                q.copy(),
+                drift.copy(),
+                None,  # step() fills it in, with the tendon lengths where they are used
+                q_std=std[: 2 * n].reshape(n, 2),
+                drift_std=std[2 * n : 3 * n],
+                diagnostics=diag,
+            ),
         )
 
     def _tendon_update(self, kf: ExtendedKalmanFilter, tendons: TendonReading) -> None:
         """The tendons' least-squares q of each instrumented segment as a weak measurement of
         q_i, gated like the IMUs: a tendon that slipped or binds is skipped, never trusted over
         the IMUs. The measurement picks two states, so the update is written out on that block
-        (``S = P_qq + R``, ``K = P[:, q] S^-1``, ``P -= K S K^T``)."""
+        (``S = P_qq + R``, ``K = P[:, q] S^-1``, ``P -= K S K^T``). Where the IMUs pin ``q``
+        (the tendons would carry < 1 % of its information) it is skipped: the common case."""
         n = self.calibration.n
-        gate = self._gate2
-        x, P = kf.x[:, 0].copy(), kf.P.copy()
         for i in range(n):
-            z = tendons.q[i]
-            if not (math.isfinite(z[0]) and math.isfinite(z[1])):
+            z0, z1 = tendons.q[i]
+            if not (math.isfinite(z0) and math.isfinite(z1)):
                 continue
-            sl = slice(2 * i, 2 * i + 2)
-            S = P[sl, sl] + np.eye(2) * tendons.q_var[i]
-            y = z - x[sl]
-            S_inv = np.linalg.inv(S)
-            if float(y @ S_inv @ y) > gate:
+            P = kf.P
+            r = float(tendons.q_var[i])
+            p00, p11 = float(P[2 * i, 2 * i]), float(P[2 * i + 1, 2 * i + 1])
+            if max(p00, p11) < 1e-2 * r:
                 continue
-            K = P[:, sl] @ S_inv
-            x = x + K @ y
+            a, b = p00 + r, float(P[2 * i, 2 * i + 1])
+            c, d = float(P[2 * i + 1, 2 * i]), p11 + r
+            det = a * d - b * c
+            S = np.array([[a, b], [c, d]])
+            S_inv = np.array([[d, -b], [-c, a]]) / det
+            y = np.array([z0 - kf.x[2 * i, 0], z1 - kf.x[2 * i + 1, 0]])
+            if float(y @ S_inv @ y) > self._gate2:
+                continue
+            K = P[:, 2 * i : 2 * i + 2] @ S_inv
+            kf.x = kf.x + (K @ y).reshape(-1, 1)
             P = P - K @ S @ K.T
-        kf.x = x.reshape(-1, 1)
-        kf.P = 0.5 * (P + P.T)
+            kf.P = 0.5 * (P + P.T)
 
     def _linearize(self, x: Array, R_meas: Array, i: int) -> tuple[Array, Array]:
         """Measurement Jacobian ``H`` (3, 4n) with ``e(x + d) ~ e - H d``, and the residual e.

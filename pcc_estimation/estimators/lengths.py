@@ -96,7 +96,7 @@ def tendon_reading(
     n = len(L_nominal)
     q = np.full((n, 2), np.nan)
     q_var = np.full(n, np.nan)
-    if with_q and params.tendon_q_sigma_deg > 0:
+    if with_q and params.tendon_q_sigma_deg > 0:  # only the filters use it
         sigma2 = (params.tendon_sigma_mm * 1e-3) ** 2
         base = math.radians(params.tendon_q_sigma_deg) ** 2
         for k, (i, idx) in enumerate(zip(tc.segments, tc.index, strict=True)):
