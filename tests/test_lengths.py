@@ -146,3 +146,20 @@ def test_step_equals_run_with_tendons() -> None:
         est.reset(calibrate(rec))
         steps = pd.DataFrame([est.step(f).row() for f in frames_of(rec)])[batch.columns]
         np.testing.assert_allclose(batch.to_numpy(), steps.to_numpy(), atol=TOL_EXACT)
+
+
+def test_live_control_run_estimates_lengths_from_the_motors(tmp_path, capsys) -> None:
+    """pcc control through the emulated Dynamixel bus: the motors' present positions are the
+    tendon columns, the live EKF estimates segment lengths from them, and reprocessing the
+    recording gives the same estimates."""
+    from pcc_estimation.cli import main
+
+    rec = tmp_path / "run"
+    argv = ["control", "--sim", "--target", "20", "0", "--hold", "3", "--estimator", "ekf"]
+    assert main([*argv, "--record", str(rec)]) == 0
+    live = pd.read_csv(rec / "estimates.csv")
+    assert "seg1_length" in live and np.isfinite(live["seg1_length"]).all()
+    out = tmp_path / "re.csv"
+    assert main(["reprocess", str(rec), "--estimator", "ekf", "--out", str(out), "--quiet"]) == 0
+    offline = pd.read_csv(out)[live.columns]
+    np.testing.assert_allclose(live.to_numpy(), offline.to_numpy(), atol=1e-9, rtol=0)
