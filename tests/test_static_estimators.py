@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -180,3 +182,38 @@ def test_unknown_parameter_is_named():
         make_estimator("kalman")
     est = make_estimator("reference", max_iter="7", gain="0.25")
     assert est.params.max_iter == 7 and est.params.gain == 0.25
+
+
+def test_closed_form_hysteresis_and_dead_band():
+    """The closed form's gate resumes only above resume_observability, its branch changes only
+    with a margin, and its torsion dead band keeps small torsion out of the drift; the
+    reference's optional dead band does the same against the previous frame."""
+    from pcc_estimation.estimators.static import ClosedFormParams, _choose_root
+
+    p = ClosedFormParams()
+    # held: stays held between the two thresholds, resumes above the upper one
+    assert _choose_root(0.5, 2.0, 0.06, 0.0, 1.0, 1.0, p) == (0.0, 1.0, 1.0)
+    theta, _, held = _choose_root(0.5, 2.0, 0.09, 0.0, 1.0, 1.0, p)
+    assert held == 0.0 and theta == pytest.approx(0.5 - np.radians(1.0) / 0.09)
+    assert _choose_root(0.5, 2.0, 0.06, 0.0, 1.0, 0.0, p)[2] == 0.0  # not held: not yet
+    # branch: the other root nearer by less than the margin does not take over ...
+    r_same, r_other = np.radians(3.0), np.radians(-1.0)
+    assert _choose_root(r_same, r_other, 1.0, 0.0, 1.0, 0.0, p)[1] == 1.0
+    # ... by more than the margin it does
+    assert _choose_root(np.radians(9.0), np.radians(-1.0), 1.0, 0.0, 1.0, 0.0, p)[1] == -1.0
+    # dead band: within torsion_deg / observability the drift does not move
+    assert _choose_root(np.radians(0.5), 2.0, 1.0, 0.0, 1.0, 0.0, p)[0] == 0.0
+    assert _choose_root(np.radians(0.5), 2.0, 1.0, 0.0, 1.0, 0.0, replace(p, torsion_deg=0))[
+        0
+    ] == pytest.approx(np.radians(0.5))
+
+
+def test_reference_dead_band_is_optional(rng):
+    q = _smooth_q(rng, 40, 2)
+    drift = _smooth_drift(rng, 40, 2)
+    rec = make_recording(q, drift, noise_rad=np.radians(0.3), seed=9)
+    plain = make_estimator("reference").run(rec)
+    band = make_estimator("reference", torsion_deg=1.0).run(rec)
+    step_plain = np.abs(np.diff(plain["imu1_drift"])).mean()
+    step_band = np.abs(np.diff(band["imu1_drift"])).mean()
+    assert step_band < step_plain  # the dead band steadies the drift on noise
