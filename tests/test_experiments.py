@@ -97,3 +97,14 @@ def test_real_world_robustness_quick(tmp_path: Path, capsys) -> None:
     assert "Mean tip error" in (tmp_path / "robustness.md").read_text()
     with pytest.raises(SystemExit):
         rw.main(["--quick", "--out", str(tmp_path), "--recordings", "nonexistent"])
+
+
+def test_extensible_segments_quick(tmp_path: Path) -> None:
+    ex = _load("extensible_segments")
+    argv = ["--quick", "--out", str(tmp_path), "--shortening", "0", "0.12"]
+    assert ex.main(argv + ["--estimators", "closed-form"]) == 0
+    t = pd.read_csv(tmp_path / "lengths.csv").set_index(["shortening_per_rad", "lengths"])
+    err = t.tip_err_pct
+    assert err[0.12, "tendons"] < 1.0 < err[0.12, "declared"]
+    assert abs(err[0.0, "tendons"] - err[0.0, "declared"]) < 0.01
+    assert (tmp_path / "lengths.md").read_text().count("|") > 10
