@@ -316,6 +316,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         )
     for line in _describe_mounting(cal):
         print(line)
+    if cal.tendons is not None:
+        cols = rec.tendon_columns
+        zeros = ", ".join(
+            f"{c} {1e3 * o:+.2f} mm (spread {1e3 * sp:.2f})"
+            for c, o, sp in zip(cols, cal.tendons.offset, cal.tendons.spread, strict=True)
+        )
+        print(f"  tendon zeros (straight-window reading minus declared length): {zeros}")
     if args.write_meta:
         out = Path(args.write_meta)
         if out.suffix != ".json":  # a folder (a recording's, or one to hold meta.json)
