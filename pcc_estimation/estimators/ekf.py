@@ -27,11 +27,12 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from ..calibration import TORSION_STATE_DEG, Calibration, orientation_sigma
+from ..calibration import Calibration
 from ..factors import imu_residual
 from ..factors.pcc_factors import left_jacobian_inverse
 from .base import Estimate, Estimator
-from .lengths import TendonParams, TendonReading
+from .lengths import TendonReading
+from .noise import ImuModelParams
 
 __all__ = ["EKFParams", "EKFEstimator"]
 
@@ -39,20 +40,9 @@ Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class EKFParams(TendonParams):
-    """Noise model of the EKF (densities scale with the frame interval)."""
+class EKFParams(ImuModelParams):
+    """Noise model of the EKF (:class:`ImuModelParams` and the below)."""
 
-    # IMU orientation noise per axis, deg; None: from the calibration window's scatter.
-    orientation_sigma_deg: float | None = None
-    min_orientation_sigma_deg: float = 0.1  # deg
-    # Torsion state per IMU (Ornstein-Uhlenbeck): stationary std, deg (0: no torsion state, the
-    # PCC model exactly), and correlation time, s.
-    torsion_deg: float = TORSION_STATE_DEG
-    torsion_time: float = 1.0
-    q_walk: float = 0.5  # random walk of q, rad/sqrt(s)
-    drift_walk_deg: float = 0.1  # random walk of each drift, deg/sqrt(s)
-    prior_q_sigma_deg: float = 0.5  # at calibration, deg
-    prior_drift_sigma_deg: float = 0.2  # at calibration, deg
     gate_probability: float = 0.9999  # innovations beyond this chi-square(3) quantile are gated
     reset_drift_sigma_deg: float = 45.0  # drift std when testing (and taking) a jump, deg
     jump_after: int = 2  # consecutive gated frames a drift jump must persist before it is taken
@@ -105,13 +95,12 @@ class EKFEstimator(Estimator):
     def _initial_state(self, calibration: Calibration) -> EKFState:
         p = self.params
         n = calibration.n
-        sig = orientation_sigma(calibration, p.orientation_sigma_deg, p.min_orientation_sigma_deg)
+        sig = p.orientation_sigma(calibration)
         self._R_blocks = [np.eye(3) * s * s for s in sig]
         self._gate = float(chi2.ppf(p.gate_probability, 3))
         self._gate2 = float(chi2.ppf(p.gate_probability, 2))
         self._kf = ExtendedKalmanFilter(dim_x=4 * n, dim_z=3)
-        # IMU i twists with every segment below it and the fraction s_i of its own.
-        self._torsion_var = math.radians(p.torsion_deg) ** 2 * (np.arange(n) + calibration.imu_s**2)
+        self._torsion_var = p.torsion_sigma(calibration) ** 2
         # The backbone tangent at each IMU, in its frame: the axis of its torsion.
         self._torsion_axis = np.swapaxes(calibration.R_mount, -1, -2)[:, :, 2]
         tau0 = np.minimum(self._torsion_var, math.radians(p.prior_drift_sigma_deg) ** 2)

@@ -24,10 +24,11 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import factors as F
-from ..calibration import TORSION_STATE_DEG, Calibration, calibrate, orientation_sigma
+from ..calibration import Calibration, calibrate
 from ..recording import Recording
 from .base import Estimate, Estimator, frames_of
-from .lengths import TendonParams, TendonReading, tendon_reading, update_lengths
+from .lengths import TendonReading, tendon_reading, update_lengths
+from .noise import ImuModelParams
 
 __all__ = ["GraphParams", "GraphEstimator", "SmootherParams", "SmootherEstimator"]
 
@@ -35,23 +36,9 @@ Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class GraphParams(TendonParams):
-    """Noise model shared by the factor-graph estimators (densities scale with the frame rate)."""
+class GraphParams(ImuModelParams):
+    """Noise model of the factor-graph estimators (:class:`ImuModelParams` and the below)."""
 
-    # IMU orientation noise per axis, deg; None: from the calibration window's scatter
-    # (RMS angle / sqrt(3)), floored at min_orientation_sigma_deg.
-    orientation_sigma_deg: float | None = None
-    min_orientation_sigma_deg: float = 0.1  # deg
-    # Torsion state per IMU (the material's twist about the backbone, which PCC does not have),
-    # a stationary mean-reverting process: std per segment below and at the IMU, deg (0: no
-    # torsion variables, the PCC model exactly), and correlation time, s. See
-    # factors.torsion_factors; the EKF's torsion state is the same model.
-    torsion_deg: float = TORSION_STATE_DEG
-    torsion_time: float = 1.0
-    # Random walk of q: per-frame sigma = q_walk * sqrt(dt), rad/sqrt(s).
-    q_walk: float = 0.5
-    # Random walk of each drift angle: per-frame sigma = drift_walk_deg * sqrt(dt), deg/sqrt(s).
-    drift_walk_deg: float = 0.1
     # Loss of the drift walk: "cauchy" (redescending: a magnetometer-loss jump costs about the
     # same whatever its size, so the IMU factors move the drift across it at once), "huber" or
     # "none".
@@ -60,22 +47,7 @@ class GraphParams(TendonParams):
     motion: str = "random-walk"  # model of q: "random-walk" or "constant-velocity"
     # Constant velocity: random walk of dq/dt, rad/s/sqrt(s), and the small q noise left over.
     velocity_walk: float = 2.0
-    # Priors at calibration (straight, drift zero), deg.
-    prior_q_sigma_deg: float = 0.5
-    prior_drift_sigma_deg: float = 0.2
-    prior_velocity_sigma: float = 0.05  # rad/s
-
-    def orientation_sigma(self, calibration: Calibration) -> Array:
-        """Per-IMU orientation noise, rad, shape (n,)."""
-        return orientation_sigma(
-            calibration, self.orientation_sigma_deg, self.min_orientation_sigma_deg
-        )
-
-    def torsion_sigma(self, calibration: Calibration) -> Array:
-        """Stationary torsion std per IMU, rad, shape (n,): IMU i twists with every segment
-        below it and the fraction ``s_i`` of its own."""
-        n = calibration.n
-        return math.radians(self.torsion_deg) * np.sqrt(np.arange(n) + calibration.imu_s**2)
+    prior_velocity_sigma: float = 0.05  # rad/s, at calibration
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,49 @@
+"""The IMU and motion model the probabilistic estimators (graph, smoother, EKF) share."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..calibration import TORSION_STATE_DEG, Calibration, orientation_sigma
+from .lengths import TendonParams
+
+__all__ = ["ImuModelParams"]
+
+
+@dataclass(frozen=True)
+class ImuModelParams(TendonParams):
+    """Noise model shared by graph, smoother and EKF (densities scale with the frame interval)."""
+
+    # IMU orientation noise per axis, deg; None: from the calibration window's scatter
+    # (RMS angle / sqrt(3)), floored at min_orientation_sigma_deg.
+    orientation_sigma_deg: float | None = None
+    min_orientation_sigma_deg: float = 0.1  # deg
+    # Torsion state per IMU (the material's twist about the backbone, which PCC does not have),
+    # a stationary mean-reverting process: std per segment below and at the IMU, deg (0: no
+    # torsion state, the PCC model exactly), and correlation time, s. The graphs build it from
+    # factors.torsion_factors, the EKF as an Ornstein-Uhlenbeck state: the same model.
+    torsion_deg: float = TORSION_STATE_DEG
+    torsion_time: float = 1.0
+    # Random walk of q: per-frame sigma = q_walk * sqrt(dt), rad/sqrt(s).
+    q_walk: float = 0.5
+    # Random walk of each drift angle: per-frame sigma = drift_walk_deg * sqrt(dt), deg/sqrt(s).
+    drift_walk_deg: float = 0.1
+    # Priors at calibration (straight, drift zero), deg.
+    prior_q_sigma_deg: float = 0.5
+    prior_drift_sigma_deg: float = 0.2
+
+    def orientation_sigma(self, calibration: Calibration) -> NDArray[np.float64]:
+        """Per-IMU orientation noise, rad, shape (n,)."""
+        return orientation_sigma(
+            calibration, self.orientation_sigma_deg, self.min_orientation_sigma_deg
+        )
+
+    def torsion_sigma(self, calibration: Calibration) -> NDArray[np.float64]:
+        """Stationary torsion std per IMU, rad, shape (n,): IMU i twists with every segment
+        below it and the fraction ``s_i`` of its own."""
+        n = calibration.n
+        return math.radians(self.torsion_deg) * np.sqrt(np.arange(n) + calibration.imu_s**2)
