@@ -8,10 +8,20 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..calibration import TORSION_STATE_DEG, Calibration, orientation_sigma
+from ..calibration import Calibration, orientation_sigma
 from .lengths import TendonParams
 
-__all__ = ["ImuModelParams"]
+__all__ = ["ImuModelParams", "TORSION_STATE_DEG"]
+
+# Torsion state of the probabilistic estimators (graph, smoother, EKF: torsion_deg): stationary
+# std of the twist at each IMU, deg per segment below and at it, mean-reverting over 1 s. PCC has
+# no torsion, so torsion that nothing explains is booked as drift (or, at a reading far off the
+# model, gated out): on a horizontal arm with +/-3 deg of it, 11 % mean tip error. But a free
+# torsion also explains part of every drift (bending and torsion span all rotations), so drift
+# is then told apart by time alone. 0.15 deg, measured on the comparison suite and the
+# twisted-arm variants (EKF): horizontal twisted arm 11 % -> 2.4 %, twisted-arm 0.58 -> 0.50 %,
+# torsion-free horizontal base 0.38 -> 0.44 %, the rest within 0.01 %.
+TORSION_STATE_DEG = 0.15
 
 
 @dataclass(frozen=True)

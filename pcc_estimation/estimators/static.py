@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from ..calibration import CLOSED_FORM_TORSION_DEG, Calibration, calibrate
+from ..calibration import Calibration, calibrate
 from ..kinematics import (
     rotation_to_q,
     segment_pose_single,
@@ -468,6 +468,12 @@ def remove_drift(M: Array, g: Array, theta: Array) -> Array:
     gg = g[..., :, None] * g[..., None, :]
     D = c * (_I3 - gg) - s * skew(g) + gg
     return D @ M
+
+
+# The closed form's dead band (ClosedFormParams.torsion_deg), deg: the drift moves only by what
+# exceeds this much torsion per unit of observability. It also stops noise at poorly observable
+# poses from walking the drift (horizontal base: 2.5 % -> 0.8 % mean tip error).
+CLOSED_FORM_TORSION_DEG = 1.0
 
 
 @dataclass(frozen=True)
