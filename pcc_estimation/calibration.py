@@ -458,8 +458,9 @@ def estimate_twist_from_bends(
         )
     # q must be parallel to (cos, sin) of the plane: its component along the normal is the residual.
     normal = np.stack([-np.sin(plane[use]), np.cos(plane[use])], axis=-1)
-    R_rep = recording.R_imu()[use]  # (K, n, 3, 3)
-    R_straight = recording.R_imu()[recording.calibration_mask]
+    R_all = recording.R_imu()
+    R_rep = R_all[use]  # (K, n, 3, 3)
+    R_straight = R_all[recording.calibration_mask]
     R_prev = np.broadcast_to(base.R_W_0, (len(R_rep), 3, 3))
     psi = np.zeros(n)
     std = np.zeros(n)

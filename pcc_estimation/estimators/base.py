@@ -209,17 +209,28 @@ class Estimator(ABC):
         if not frame.valid or not np.all(np.isfinite(frame.quat_wxyz)):
             return self._invalid(frame.t)
         R_W_imu = cal.world_orientations(quat_wxyz_to_matrix_single(frame.quat_wxyz))
-        reading = None
-        if self._lengths is not None and frame.tendon_lengths is not None:
-            reading = tendon_reading(
-                cal.tendons, frame.tendon_lengths, cal.lengths, self.params, self.uses_tendon_q
-            )
+        reading = self._tendon_reading(frame)
         self._state, est = self._step(self._state, frame.t, R_W_imu, reading)
+        return self._finish(est, reading)
+
+    def _tendon_reading(self, frame: Frame) -> TendonReading | None:
+        """What the frame's tendons say, or None when lengths do not come from tendons."""
+        if self._lengths is None or frame.tendon_lengths is None:
+            return None
+        cal = self.calibration
+        return tendon_reading(
+            cal.tendons, frame.tendon_lengths, cal.lengths, self.params, self.uses_tendon_q
+        )
+
+    def _finish(self, est: Estimate, reading: TendonReading | None) -> Estimate:
+        """The estimate with its segment lengths (advancing the length state with ``reading``)
+        and the tip computed with them (or with the declared lengths, if ``_step`` left it)."""
         if self._lengths is not None:
             if reading is not None:
+                cal = self.calibration
                 self._lengths = update_lengths(
                     self._lengths,
-                    frame.t,
+                    est.t,
                     reading,
                     est.q,
                     cal.tendons,
@@ -227,9 +238,9 @@ class Estimator(ABC):
                     self.filters_lengths,
                 )
             L = self._lengths.L.copy()
-            est = replace(est, lengths=L, tip=self.tip(est.q, L))
-        elif est.tip is None:
-            est = replace(est, tip=self.tip(est.q))
+            return replace(est, lengths=L, tip=self.tip(est.q, L))
+        if est.tip is None:
+            return replace(est, tip=self.tip(est.q))
         return est
 
     def lengths_of_batch(self, recording: Recording, q: NDArray[np.float64]) -> Any:

@@ -27,7 +27,7 @@ from .. import factors as F
 from ..calibration import Calibration, calibrate
 from ..recording import Recording
 from .base import Estimate, Estimator, frames_of
-from .lengths import TendonReading, tendon_reading, update_lengths
+from .lengths import TendonReading
 from .noise import ImuModelParams
 
 __all__ = ["GraphParams", "GraphEstimator", "SmootherParams", "SmootherEstimator"]
@@ -262,7 +262,8 @@ class _FactorGraphBase(Estimator):
         diag = {}
         if torsion is not None:
             diag = {f"imu{i + 1}_torsion": float(torsion[i]) for i in range(n)}
-        return Estimate(t, q, drift, self.tip(q), q_std=q_std, drift_std=d_std, diagnostics=diag)
+        # tip None: step() / _finish fill it in, with the tendon lengths where they are used
+        return Estimate(t, q, drift, None, q_std=q_std, drift_std=d_std, diagnostics=diag)
 
 
 # --------------------------------------------------------------------------------------------
@@ -434,9 +435,7 @@ class SmootherEstimator(_FactorGraphBase):
             frame_of_row[row] = k
             dt = None if k == 0 else max(f.t - t_prev, 1e-6)
             R_W_imu = cal.world_orientations(R_all[row])
-            reading = None
-            if self._lengths is not None and f.tendon_lengths is not None:
-                reading = tendon_reading(cal.tendons, f.tendon_lengths, cal.lengths, self.params)
+            reading = self._tendon_reading(f)
             readings[row] = reading
             graph.push_back(self._frame_factors(k, dt, R_W_imu, tendons=reading))
             if self.params.robust != "huber":
@@ -465,14 +464,8 @@ class SmootherEstimator(_FactorGraphBase):
             if marg is not None:
                 cov = {key: marg.marginalCovariance(key) for key in self._frame_keys(kk)}
             tors = self._read_torsion(result, kk)
-            est = self._estimate(f.t, q, drift, cov, kk, tors)
-            if self._lengths is not None:  # the same length filter as step(), frame by frame
-                if readings[row] is not None:
-                    self._lengths = update_lengths(
-                        self._lengths, f.t, readings[row], q, cal.tendons, self.params, True
-                    )
-                L = self._lengths.L.copy()
-                est = replace(est, lengths=L, tip=self.tip(q, L))
+            # the same length filter and tip as step(), frame by frame
+            est = self._finish(self._estimate(f.t, q, drift, cov, kk, tors), readings[row])
             rows.append(est.row())
         if frame_of_row:
             kk = max(frame_of_row.values())
