@@ -61,6 +61,12 @@ def _coeffs(t2: float) -> tuple[float, float, float]:
     return s / t, 2.0 * math.sin(0.5 * t) ** 2 / t2, (t - s) / (t2 * t)
 
 
+def rot_z(angle: float) -> Array:
+    """``Exp(angle e_z)`` (3, 3): a drift, or a twist about the backbone, scalar-lean."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 def _skew(w0: float, w1: float, w2: float) -> Array:
     return np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
 
@@ -183,8 +189,7 @@ def imu_residual(
     ((3, 2) each, then (3, 1)); otherwise an empty list.
     """
     nq = len(qs)
-    c, s = math.cos(theta), math.sin(theta)
-    D = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    D = rot_z(theta)
     ws = []
     rots = []
     R_hat = D @ R_W_0
@@ -274,9 +279,7 @@ def frame_orientation_error(
         theta = values.atDouble(keys[n + i])
         mount = R_mount[i]
         if torsion_axes is not None:
-            tau = values.atDouble(keys[2 * n + i])
-            c, sn = math.cos(tau), math.sin(tau)
-            mount = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]]) @ mount
+            mount = rot_z(values.atDouble(keys[2 * n + i])) @ mount
         e, blocks = imu_residual(R_measured[i], R_W_0, imu_s[i], mount, qs[: i + 1], theta, want)
         out[3 * i : 3 * i + 3] = e
         if want:

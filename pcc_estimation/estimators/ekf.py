@@ -29,7 +29,7 @@ from scipy.stats import chi2
 
 from ..calibration import Calibration
 from ..factors import imu_residual
-from ..factors.pcc_factors import left_jacobian_inverse
+from ..factors.pcc_factors import left_jacobian_inverse, rot_z
 from .base import Estimate, Estimator
 from .lengths import TendonReading
 from .noise import ImuModelParams
@@ -235,7 +235,7 @@ class EKFEstimator(Estimator):
         n = cal.n
         qs = [x[2 * j : 2 * j + 2] for j in range(i + 1)]
         tau = float(x[3 * n + i])
-        mount = cal.R_mount[i] if tau == 0.0 else _rot_z(tau) @ cal.R_mount[i]
+        mount = cal.R_mount[i] if tau == 0.0 else rot_z(tau) @ cal.R_mount[i]
         e, blocks = imu_residual(
             R_meas, cal.R_W_0, float(cal.imu_s[i]), mount, qs, float(x[2 * n + i]), True
         )
@@ -245,9 +245,3 @@ class EKFEstimator(Estimator):
         H[:, 2 * n + i] = -blocks[i + 1][:, 0]
         H[:, 3 * n + i] = left_jacobian_inverse(e) @ self._torsion_axis[i]
         return H, e
-
-
-def _rot_z(angle: float) -> Array:
-    """``Exp(angle e_z)``, (3, 3)."""
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
