@@ -46,7 +46,7 @@ from .kinematics import (
     rotation_to_q,
     segment_rotation,
 )
-from .recording import Recording, RecordingError, RobotSpec
+from .recording import QUAT_FAULTS, Recording, RecordingError, RobotSpec, quaternion_faults
 
 __all__ = [
     "Calibration",
@@ -63,6 +63,10 @@ __all__ = [
 ]
 
 CALIBRATION_METHODS = ("auto", "straight", "bends", "mocap")
+#: The straight window must keep at least this many frames with a good report from every IMU
+#: once bad reports are left out, or half of its frames if that is fewer: otherwise the
+#: alignment would rest on a few samples of noise (or on none).
+MIN_WINDOW_FRAMES = 10
 
 
 @dataclass(frozen=True, eq=False)
@@ -289,7 +293,10 @@ def calibrate_window(
     Parameters
     ----------
     quat_wxyz : array_like, shape (k, n, 4)
-        Raw reports of the window (any norm and hemisphere).
+        Raw reports of the window (any norm and hemisphere). Frames with a bad report (zero,
+        non-finite or absurd, :func:`~pcc_estimation.recording.quaternion_faults`) are left
+        out; ``ValueError`` naming the IMUs if fewer than :data:`MIN_WINDOW_FRAMES` (or half the
+        window) remain.
     robot : RobotSpec
         Geometry (lengths, IMU placement and mounting, base orientation).
     R_W_0 : array_like, shape (3, 3), optional
@@ -304,6 +311,23 @@ def calibrate_window(
         raise ValueError(f"expected (frames, {robot.n}, 4) quaternions, got {quat_wxyz.shape}")
     if len(quat_wxyz) == 0:
         raise ValueError("empty calibration window")
+    # Leave out whole frames with a bad report, as the recording reader does (skip_bad), so a
+    # live calibration equals the one reprocessing computes from the recording.
+    faults = quaternion_faults(quat_wxyz)
+    good = ~faults.any(axis=1)
+    need = min(MIN_WINDOW_FRAMES, (len(quat_wxyz) + 1) // 2)
+    if good.sum() < need:
+        bad = []
+        for i in np.flatnonzero(faults.any(axis=0)):
+            kinds = np.bincount(faults[:, i], minlength=len(QUAT_FAULTS))
+            bad.append(
+                f"imu{i + 1} {int(kinds[1:].sum())} ({QUAT_FAULTS[int(kinds[1:].argmax()) + 1]})"
+            )
+        raise ValueError(
+            f"calibration window: {int(good.sum())} of {len(quat_wxyz)} frames have a good report "
+            f"from every IMU, {need} needed; bad reports: {', '.join(bad)}"
+        )
+    quat_wxyz = quat_wxyz[good]
     R0 = robot.R_W_0 if R_W_0 is None else np.asarray(R_W_0, dtype=float)
     R_mount = robot.R_mount
     A = np.empty((robot.n, 3, 3))

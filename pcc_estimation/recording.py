@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .kinematics import quat_wxyz_to_matrix
 
@@ -36,6 +36,8 @@ __all__ = [
     "read_recording",
     "write_recording",
     "imu_columns",
+    "quaternion_faults",
+    "QUAT_FAULTS",
 ]
 
 FORMAT = "pcc-recording/1"
@@ -48,6 +50,38 @@ _RATE_TOLERANCE = 0.25
 _EXACT_FLOATS = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 # Quaternions shorter than this are "zero" (no orientation); readers normalise all others.
 _MIN_QUAT_NORM = 1e-6
+# ... and longer than this are absurd: no sensor scale comes near it, so it is a corrupted value
+# (a unit quaternion in any fixed-point or float encoding has a norm of order 1).
+_MAX_QUAT_NORM = 1e6
+#: Why a quaternion is bad, by the codes :func:`quaternion_faults` returns (0: good).
+QUAT_FAULTS = ("", "non-finite quaternion", "zero quaternion", "absurd quaternion (norm > 1e6)")
+
+
+def quaternion_faults(quat: ArrayLike) -> NDArray[np.int8]:
+    """Which quaternions are bad input, and why: the one check every reader of IMU reports uses.
+
+    Parameters
+    ----------
+    quat : array_like, shape (..., 4)
+        Quaternions as reported (any norm and hemisphere; readers normalise the good ones).
+
+    Returns
+    -------
+    ndarray of int8, shape (...)
+        0 for a usable quaternion, else an index into :data:`QUAT_FAULTS`: 1 a NaN or infinite
+        component, 2 a norm below ``1e-6`` (BNO055 boards send zeros while fusion starts), 3 a
+        norm above ``1e6``.
+    """
+    q = np.asarray(quat, dtype=float)
+    # einsum does not warn on overflow: a 1e308 component squares to inf, which is absurd.
+    sq = np.einsum("...i,...i->...", q, q)
+    good = (sq >= _MIN_QUAT_NORM**2) & (sq <= _MAX_QUAT_NORM**2)  # False for NaN
+    out = np.zeros(sq.shape, dtype=np.int8)
+    if good.all():  # the live path: one cheap test per frame
+        return out
+    finite = np.isfinite(q).all(axis=-1)
+    out[~good] = np.where(~finite, 1, np.where(sq < _MIN_QUAT_NORM**2, 2, 3))[~good]
+    return out
 
 
 class RecordingError(ValueError):
@@ -503,15 +537,15 @@ def _validate(meta: Meta, raw: pd.DataFrame, skip_bad: bool, source: str) -> Rec
     for i in range(1, n + 1):
         cols = imu_columns(i)
         qi = frames[cols].to_numpy(float)
-        nonfinite = ~np.isfinite(qi).all(axis=1)
-        for r in np.flatnonzero(nonfinite):
-            col = cols[int(np.flatnonzero(~np.isfinite(qi[r]))[0])]
-            mark(np.array([r]), col, lambda _r: "NaN or empty quaternion component")
-        norm = np.linalg.norm(qi, axis=1)
-        zero = np.isfinite(norm) & (norm < _MIN_QUAT_NORM)
-        mark(np.flatnonzero(zero), cols[0], lambda r: "zero quaternion")
-        with np.errstate(invalid="ignore", divide="ignore"):
-            quat[:, i - 1] = qi / norm[:, None]
+        faults = quaternion_faults(qi)
+        for r in np.flatnonzero(faults):
+            if faults[r] == 1:
+                col = cols[int(np.flatnonzero(~np.isfinite(qi[r]))[0])]
+                mark(np.array([r]), col, lambda _r: "NaN or empty quaternion component")
+            else:
+                mark(np.array([r]), cols[0], lambda _r, f=faults[r]: QUAT_FAULTS[f])
+        qi = np.where(faults[:, None] == 0, qi, np.nan)
+        quat[:, i - 1] = qi / np.linalg.norm(qi, axis=1)[:, None]
     # Strictly increasing time over the rows kept so far.
     ok = np.array([r not in bad for r in range(len(frames))])
     last = -np.inf

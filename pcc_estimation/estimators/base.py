@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from ..calibration import Calibration, calibrate
 from ..kinematics import chain_tip_single, forward_kinematics, quat_wxyz_to_matrix_single
-from ..recording import Recording
+from ..recording import Recording, quaternion_faults
 from .lengths import (
     LengthState,
     TendonReading,
@@ -45,7 +45,8 @@ class Frame:
     quat_wxyz : ndarray, shape (n, 4)
         Orientation each IMU reports in its own reference (uncalibrated, any norm).
     valid : bool
-        False for a frame the reader rejected; estimators then keep their state and return NaN.
+        False for a frame the reader rejected; estimators then keep their state and return NaN
+        (as they do for a zero, non-finite or absurd quaternion: ``quaternion_faults``).
     tendon_lengths : ndarray, shape (m,), optional
         Tendon lengths, m, in the meta's tendon order (``Recording.tendon_columns``); None
         where the robot has no tendons or they were not read.
@@ -206,7 +207,7 @@ class Estimator(ABC):
     def step(self, frame: Frame) -> Estimate:
         """Estimate one frame and advance the state."""
         cal = self.calibration
-        if not frame.valid or not np.all(np.isfinite(frame.quat_wxyz)):
+        if not frame.valid or quaternion_faults(frame.quat_wxyz).any():
             return self._invalid(frame.t)
         R_W_imu = cal.world_orientations(quat_wxyz_to_matrix_single(frame.quat_wxyz))
         reading = self._tendon_reading(frame)
