@@ -151,3 +151,35 @@ def test_unopenable_port_is_one_line():
 
     with pytest.raises(DeviceError, match="/dev/nonexistent-imu: cannot open IMU port"):
         ImuStream("/dev/nonexistent-imu")
+
+
+def test_restart_is_flagged_not_a_gap():
+    """A reset board starts counter and clock at zero: flagged, not 65000 lost frames."""
+    q = np.array([[1.0, 0, 0, 0]])
+    dec = FrameDecoder()
+    stream = b"".join(encode_frame(s, t, q) for s, t in [(100, 5_000_000), (101, 5_010_000)])
+    stream += encode_frame(0, 0, q) + encode_frame(1, 10_000, q)
+    assert [f.restarted for f in dec.feed(stream)] == [False, False, True, False]
+    assert dec.stats.restarts == 1 and dec.stats.dropped == 0
+    # a wrap of the uint32 clock is time passing; a clock that stands still is not
+    dec = FrameDecoder()
+    out = dec.feed(b"".join(encode_frame(k, t, q) for k, t in enumerate([2**32 - 10_000, 0, 0])))
+    assert [f.restarted for f in out] == [False, False, True]
+
+
+def test_board_clock_is_judged_by_the_host_clock():
+    q = np.array([[1.0, 0, 0, 0]])
+    dec = FrameDecoder(max_gap=0.5)
+    assert not dec.feed(encode_frame(1, 0, q), host_time=10.0)[0].restarted
+    # 3 s of silence on both clocks: a gap (frames lost), not a restart
+    assert not dec.feed(encode_frame(2, 3_000_000, q), host_time=13.0)[0].restarted
+    # the board's clock 2 s ahead within 0.1 s of the host's: a jump
+    assert dec.feed(encode_frame(3, 5_000_000, q), host_time=13.1)[0].restarted
+
+
+def test_other_imu_count_is_counted_not_delivered():
+    q3 = np.tile([1.0, 0, 0, 0], (3, 1))
+    dec = FrameDecoder(expected_imus=2)
+    out = dec.feed(encode_frame(0, 0, q3) + encode_frame(1, 10_000, q3[:2]))
+    assert [f.seq for f in out] == [1]
+    assert (dec.stats.other_count, dec.stats.other_n, dec.stats.bad_headers) == (1, 3, 0)

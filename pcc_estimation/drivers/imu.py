@@ -16,7 +16,11 @@ import serial
 
 from .imu_protocol import FrameDecoder, ImuFrame
 
-__all__ = ["DeviceError", "DeviceStalled", "DeviceDisconnected", "ImuStream"]
+__all__ = ["DeviceError", "DeviceStalled", "DeviceDisconnected", "ImuStream", "imu_count_error"]
+
+# CRC-valid frames of another IMU count before the board is called misconfigured: one could be
+# garbage that passes the CRC by chance (1 in 65536), three in a run cannot.
+_OTHER_COUNT_FRAMES = 3
 
 
 class DeviceError(RuntimeError):
@@ -31,6 +35,13 @@ class DeviceDisconnected(DeviceError):
     """The port went away (unplugged, or the other end closed)."""
 
 
+def imu_count_error(port: str, reported: int, declared: int) -> DeviceError:
+    """The one-line error for a board set up for another number of IMUs than the meta's."""
+    return DeviceError(
+        f"{port}: the board reports {reported} IMU(s) per frame, the meta declares {declared}"
+    )
+
+
 class ImuStream:
     """Frames from the IMU firmware on a serial port.
 
@@ -41,7 +52,8 @@ class ImuStream:
     baudrate : int
         Serial speed (the firmware's ``Serial.begin`` value).
     n_imus : int, optional
-        IMUs expected per frame (frames with another count are rejected as garbage).
+        IMUs per frame the meta declares: frames with another count are not delivered, and a
+        board that sends them is a :class:`DeviceError` saying both counts.
     stall_timeout : float
         Seconds without a valid frame before :class:`DeviceStalled`.
     serial_kwargs
@@ -93,6 +105,8 @@ class ImuStream:
 
         Raises
         ------
+        DeviceError
+            The board sends frames of another IMU count than ``n_imus``.
         DeviceDisconnected
             The port reports an error or end of file.
         DeviceStalled
@@ -105,10 +119,13 @@ class ImuStream:
             raise DeviceDisconnected(f"{self.port}: IMU device disconnected ({e})") from None
         now = time.monotonic()
         frames = self.decoder.feed(data, now) if data else []
+        s = self.stats
+        stalled = not frames and now - self._last_frame > self.stall_timeout
+        if s.other_count >= _OTHER_COUNT_FRAMES or (stalled and s.other_count):
+            raise imu_count_error(self.port, s.other_n, self.decoder.expected_imus)
         if frames:
             self._last_frame = now
-        elif now - self._last_frame > self.stall_timeout:
-            s = self.stats
+        elif stalled:
             raise DeviceStalled(
                 f"{self.port}: no valid IMU frame for {now - self._last_frame:.1f} s "
                 f"({s.frames} good, {s.crc_errors} CRC errors, {s.skipped_bytes} bytes skipped "

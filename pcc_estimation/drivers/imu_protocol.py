@@ -66,6 +66,12 @@ class ImuFrame:
         Raw mode: rad/s, m/s^2, uT in the sensor frame.
     host_time : float
         Host clock (``time.monotonic``) when the frame's last byte was read, s.
+    restarted : bool
+        The board's clock moved in a way the host's does not allow since the previous frame
+        (backwards, not a uint32 wrap, or ahead by more than the time between the two frames'
+        arrival plus ``FrameDecoder.max_gap``, or not at all): the board was reset (or its clock
+        jumped).
+        ``seq`` and ``t_us`` start over; nothing else about the frame is wrong.
     """
 
     seq: int
@@ -76,6 +82,7 @@ class ImuFrame:
     accel: NDArray[np.float64] | None = None
     mag: NDArray[np.float64] | None = None
     host_time: float = float("nan")
+    restarted: bool = False
 
 
 def encode_frame(
@@ -128,11 +135,17 @@ class DecoderStats:
     bad_headers: int = 0  # syncs followed by an impossible header (garbage)
     skipped_bytes: int = 0  # bytes discarded while resynchronising
     dropped: int = 0  # frames missing according to sequence gaps
+    restarts: int = 0  # frames after which the board's clock and counter started over
+    other_count: int = 0  # CRC-valid frames holding another number of IMUs than expected
+    other_count_run: int = 0  # ... of them since the last frame of the expected count
+    other_n: int | None = None  # the IMU count of the last such frame
     last_seq: int | None = None
+    last_t_us: int | None = None
+    last_host_time: float = float("nan")
     history: list[str] = field(default_factory=list)  # first few problems, for messages
 
 
-def _decode(buf: bytes, host_time: float) -> ImuFrame:
+def _decode(buf: bytes, host_time: float, restarted: bool) -> ImuFrame:
     flags, n, seq, t_us = _HEADER.unpack_from(buf, 2)
     raw = bool(flags & 1)
     off = 2 + _HEADER.size
@@ -149,8 +162,8 @@ def _decode(buf: bytes, host_time: float) -> ImuFrame:
                 vecs[j, i] = np.array(struct.unpack_from("<3h", buf, off)) * scale
                 off += 6
     if raw:
-        return ImuFrame(seq, t_us, quat, calib, vecs[0], vecs[1], vecs[2], host_time)
-    return ImuFrame(seq, t_us, quat, calib, host_time=host_time)
+        return ImuFrame(seq, t_us, quat, calib, vecs[0], vecs[1], vecs[2], host_time, restarted)
+    return ImuFrame(seq, t_us, quat, calib, host_time=host_time, restarted=restarted)
 
 
 class FrameDecoder:
@@ -159,14 +172,31 @@ class FrameDecoder:
     Parameters
     ----------
     expected_imus : int, optional
-        Reject (as bad headers) frames with another IMU count, so garbage that happens to contain
-        a sync cannot pass as a frame of the wrong shape.
+        Deliver only frames of this IMU count. A CRC-valid frame of another count is skipped
+        whole and counted (``other_count``, ``other_n``: the board is set up for another robot);
+        one with a wrong CRC is garbage that happens to contain a sync.
+    max_gap : float
+        Seconds the board's clock may run ahead of the host's between two frames (the frames'
+        arrival times; without them, in all) before the step is taken for a restart
+        (:attr:`ImuFrame.restarted`): a reset board starts ``t_us`` at zero again, which after
+        a wrap of the uint32 can look like a step forward.
     """
 
-    def __init__(self, expected_imus: int | None = None) -> None:
+    def __init__(self, expected_imus: int | None = None, max_gap: float = 1.0) -> None:
         self._buf = bytearray()
         self.expected_imus = expected_imus
+        self.max_gap = max_gap
         self.stats = DecoderStats()
+
+    def _restarted(self, t_us: int, host_time: float) -> bool:
+        """Whether the board's clock step to ``t_us`` is a restart, not time passing."""
+        s = self.stats
+        if s.last_t_us is None:
+            return False
+        step = ((t_us - s.last_t_us) & 0xFFFFFFFF) * 1e-6  # forward, across a uint32 wrap
+        host = host_time - s.last_host_time
+        allowed = self.max_gap + (host if host > 0 else 0.0)  # NaN host times: max_gap only
+        return step == 0 or step > allowed  # a clock that stands still is no clock either
 
     def _note(self, msg: str) -> None:
         if len(self.stats.history) < 20:
@@ -190,12 +220,8 @@ class FrameDecoder:
                 del buf[:start]
             if len(buf) < 2 + _HEADER.size:
                 break
-            flags, n, _, _ = _HEADER.unpack_from(buf, 2)
-            if (
-                flags & 0xFE
-                or not 1 <= n <= _MAX_IMUS
-                or (self.expected_imus is not None and n != self.expected_imus)
-            ):
+            flags, n, seq, t_us = _HEADER.unpack_from(buf, 2)
+            if flags & 0xFE or not 1 <= n <= _MAX_IMUS:
                 self.stats.bad_headers += 1
                 self.stats.skipped_bytes += 1
                 del buf[:1]
@@ -211,14 +237,28 @@ class FrameDecoder:
                 self.stats.skipped_bytes += 1
                 del buf[:1]  # the frame may be torn: its tail can hold the next sync
                 continue
-            frame = _decode(bytes(buf[:length]), host_time)
+            if self.expected_imus is not None and n != self.expected_imus:
+                self.stats.other_count += 1
+                self.stats.other_count_run += 1
+                self.stats.other_n = n
+                self._note(f"frame of {n} IMU(s), {self.expected_imus} expected")
+                del buf[:length]
+                continue
+            restarted = self._restarted(t_us, host_time)
+            frame = _decode(bytes(buf[:length]), host_time, restarted)
             del buf[:length]
-            if self.stats.last_seq is not None:
+            if restarted:
+                self.stats.restarts += 1
+                self._note(f"board restarted at seq {frame.seq} (t_us {frame.t_us})")
+            elif self.stats.last_seq is not None:
                 gap = (frame.seq - self.stats.last_seq - 1) & 0xFFFF
                 if gap:
                     self.stats.dropped += gap
                     self._note(f"{gap} frame(s) missing before seq {frame.seq}")
             self.stats.last_seq = frame.seq
+            self.stats.last_t_us = frame.t_us
+            self.stats.last_host_time = host_time
+            self.stats.other_count_run = 0
             self.stats.frames += 1
             out.append(frame)
         return out
