@@ -10,14 +10,27 @@ with the same estimator, frame for frame.
 Reporting (rate, latency, drift) never blocks the loop: it is throttled to once per
 ``report_every`` seconds, and the loop says when it falls behind (a frame older than one frame
 interval when its estimate is ready, or several frames read at once).
+
+One bad report never stops a run. A zero, non-finite or absurd quaternion (the one check,
+:func:`~pcc_estimation.recording.quaternion_faults`, that the recording reader applies too) is
+recorded as received, counted for its IMU and warned about once per IMU; that frame's estimate
+is NaN and marked invalid while the estimator keeps its state, so ``pcc reprocess --skip-bad`` of
+the recording gives the same rows. The calibration window leaves such frames out (as
+``--skip-bad`` does). A board reset (counter and clock back to zero) is warned about and
+bridged by one frame interval, so time stays strictly increasing. Memory stays flat however
+long the run: latency statistics are bounded (:class:`LatencyStats`), nothing else is kept per
+frame.
 """
 
 from __future__ import annotations
 
 import math
 import queue
+import random
+import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -26,17 +39,64 @@ import numpy as np
 
 from .calibration import calibrate_tendons, calibrate_window
 from .control import ControllerParams, TendonMap, control_step, target_at
-from .drivers.imu import ImuStream
+from .drivers.imu import ImuStream, imu_count_error
 from .drivers.imu_protocol import ImuFrame
 from .drivers.motors import TendonMotors
 from .estimators.base import Estimate, Estimator, Frame
 from .kinematics import matrix_to_quat_wxyz
 from .mahony import MahonyFilter
 from .recorder import Recorder
-from .recording import CalibrationSpec, Meta, RobotSpec, imu_columns
+from .recording import QUAT_FAULTS, CalibrationSpec, Meta, RobotSpec, imu_columns, quaternion_faults
 from .viewer import ShapeView
 
-__all__ = ["LiveStats", "ShapeLoop", "run_live"]
+__all__ = ["LatencyStats", "LiveStats", "ShapeLoop", "run_live"]
+
+
+class LatencyStats:
+    """Latency samples in memory that does not grow with the run.
+
+    Count and maximum are exact; the median and percentiles come from a uniform reservoir of
+    ``capacity`` samples (exact while the run has fewer; Vitter's algorithm R, seeded), the
+    status line's from the last ``recent``.
+
+    Parameters
+    ----------
+    capacity : int
+        Reservoir size (4096 floats: 32 kB).
+    recent : int
+        Samples kept for the status line.
+    seed : int
+        Of the reservoir's replacement choices.
+    """
+
+    def __init__(self, capacity: int = 4096, recent: int = 50, seed: int = 0) -> None:
+        self.count = 0
+        self.max = math.nan
+        self._reservoir = np.empty(capacity)
+        self._recent: deque[float] = deque(maxlen=recent)
+        self._rng = random.Random(seed)
+
+    def add(self, seconds: float) -> None:
+        """One sample, s."""
+        self.count += 1
+        if not seconds <= self.max:  # also the first (max NaN)
+            self.max = seconds
+        self._recent.append(seconds)
+        cap = len(self._reservoir)
+        if self.count <= cap:
+            self._reservoir[self.count - 1] = seconds
+        else:
+            j = self._rng.randrange(self.count)
+            if j < cap:
+                self._reservoir[j] = seconds
+
+    def sample(self) -> np.ndarray:
+        """The reservoir: every sample so far, or a uniform subset of ``capacity`` of them, s."""
+        return self._reservoir[: min(self.count, len(self._reservoir))].copy()
+
+    def recent(self) -> list[float]:
+        """The last ``recent`` samples, s."""
+        return list(self._recent)
 
 
 @dataclass
@@ -44,19 +104,71 @@ class LiveStats:
     """What a live run measured."""
 
     frames: int = 0
-    latencies_s: list[float] = field(default_factory=list)  # last byte read -> estimate ready
+    latency: LatencyStats = field(default_factory=LatencyStats)  # last byte read -> estimate
     behind: int = 0  # frames whose estimate came later than one frame interval after arrival
+    bad: list[int] = field(default_factory=list)  # bad reports per IMU
+    restarts: int = 0  # board resets bridged
     started: float = field(default_factory=time.monotonic)
 
     def summary(self) -> str:
-        """One line: frames, rate, latency median / p99 / max, frames behind."""
-        lat = np.array(self.latencies_s) * 1e3 if self.latencies_s else np.array([math.nan])
+        """One line: frames, rate, latency median / p99 / max, frames behind, bad reports per
+        IMU, board restarts."""
+        lat = self.latency.sample() * 1e3 if self.latency.count else np.array([math.nan])
         dur = time.monotonic() - self.started
-        return (
+        line = (
             f"{self.frames} frames in {dur:.1f} s ({self.frames / max(dur, 1e-9):.1f} Hz); "
             f"latency median {np.median(lat):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms, "
-            f"max {np.max(lat):.2f} ms; {self.behind} frame(s) behind"
+            f"max {1e3 * self.latency.max:.2f} ms; {self.behind} frame(s) behind; "
+            f"bad reports per IMU {_counts(self.bad)}"
         )
+        if self.restarts:
+            line += f"; {self.restarts} board restart(s)"
+        return line
+
+
+def _counts(bad: list[int]) -> str:
+    return "[" + " ".join(str(b) for b in bad) + "]"
+
+
+def _warn(line: str) -> None:
+    print(f"pcc: warning: {line}", file=sys.stderr, flush=True)
+
+
+class _StreamClock:
+    """The board's clock as stream time, s, from 0 at the first frame: uint32 wraps unrolled,
+    restarts (:attr:`ImuFrame.restarted`) bridged by one frame interval. Integer microseconds,
+    so the times are exact however long the run."""
+
+    def __init__(self, period_us: int) -> None:
+        self.period_us = period_us
+        self._us: int | None = None
+        self._last = 0
+
+    def __call__(self, frame: ImuFrame) -> float:
+        if self._us is None:
+            self._us = 0
+        elif frame.restarted:
+            self._us += self.period_us
+        else:
+            self._us += (frame.t_us - self._last) & 0xFFFFFFFF
+        self._last = frame.t_us
+        return self._us * 1e-6
+
+
+def _mahony_step(flt: MahonyFilter, dt: float, gyro, accel, mag) -> np.ndarray:
+    """One filter update, or NaN (a bad report) with the filter's state kept: for raw signals
+    that are not finite, or an update that would leave it non-finite (the first reading
+    initialises it, and an all-zero one, as a board sends while starting, cannot)."""
+    nan = np.full((3, 3), np.nan)
+    if not (np.isfinite(gyro).all() and np.isfinite(accel).all() and np.isfinite(mag).all()):
+        return nan
+    R0, bias0 = flt.R, flt.bias.copy()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        R = flt.update(dt, gyro, accel, mag)
+    if np.isfinite(R).all():
+        return R
+    flt.R, flt.bias = R0, bias0
+    return nan
 
 
 def run_live(
@@ -74,6 +186,7 @@ def run_live(
     motors: TendonMotors | None = None,
     view: ShapeView | None = None,
     control: ShapeLoop | None = None,
+    warn: Callable[[str], None] = _warn,
 ) -> LiveStats:
     """Run the live loop for ``duration`` seconds of stream time.
 
@@ -84,7 +197,8 @@ def run_live(
     robot : RobotSpec
         Geometry (meta.json of the recording).
     rate_hz : float
-        Nominal frame rate, Hz (recorded in meta.json; lateness is judged against it).
+        Nominal frame rate, Hz (recorded in meta.json; lateness is judged against it, and a
+        board restart is bridged by one interval of it).
     duration : float
         Stop after this much stream time, s (calibration included).
     record : path, optional
@@ -106,10 +220,22 @@ def run_live(
         Offered every estimate (never waits for it).
     control : ShapeLoop, optional
         Closes the loop: after each live estimate, seed eq. 11 sets new tendon lengths.
+    warn : callable
+        Receives one line per event worth a warning: the first bad report of each IMU, each
+        board restart (default: stderr, ``pcc: warning: ...``).
 
     Returns
     -------
     LiveStats
+
+    Raises
+    ------
+    DeviceError
+        From the stream (stalled, disconnected), or frames of another IMU count than the
+        robot's.
+    ValueError
+        The calibration window has too few frames with good reports from every IMU (naming the
+        IMUs), or the run ended before the window did.
     """
     n = robot.n
     columns = ["t", *[c for i in range(1, n + 1) for c in imu_columns(i)]]
@@ -124,55 +250,77 @@ def run_live(
             tendon_of = [motor_cols.index(c) for c in wanted]
     columns += ["host_t", "mcu_seq"]
     filters = [MahonyFilter() for _ in range(n)] if raw else []
-    last_t = 0.0
-    stats = LiveStats()
+    filtered_at = [0.0] * n  # time of each filter's last update
+    stats = LiveStats(bad=[0] * n)
     status = _Reporter(report) if report is not None else None
     pending: list[tuple[Frame, ImuFrame]] = []
     recorder: Recorder | None = None
     est_file = None
-    t_first: int | None = None
-    last_t_us = 0
-    wraps = 0
+    est_columns: list[str] | None = None
     last_report = time.monotonic()
     period = 1.0 / rate_hz
-    meta = Meta(rate_hz, robot, CalibrationSpec(straight_until=calibration_s), name=name)
+    clock = _StreamClock(max(1, round(1e6 / rate_hz)))
+    t = -math.inf
+    recorded = robot
+    if tendon_of is None:  # no tendon readings: a meta declaring them would not be readable
+        recorded = replace(robot, segments=tuple(replace(s, tendons=()) for s in robot.segments))
+    meta = Meta(rate_hz, recorded, CalibrationSpec(straight_until=calibration_s), name=name)
     try:
         if record is not None:
             recorder = Recorder(record, meta, columns)
             est_file = open(Path(record) / "estimates.csv", "w", buffering=1)  # noqa: SIM115
         calibrated = False
-        header_written = False
         while True:
             frames = stream.read()
             if len(frames) > 1:
                 stats.behind += len(frames) - 1
             for f in frames:
                 if f.quat_wxyz.shape[0] != n:
-                    raise ValueError(f"frame has {f.quat_wxyz.shape[0]} IMUs, robot has {n}")
-                if t_first is None:
-                    t_first = f.t_us
-                if f.t_us < last_t_us:
-                    wraps += 1
-                last_t_us = f.t_us
-                t = (f.t_us + wraps * 2**32 - t_first) * 1e-6
+                    raise imu_count_error(stream.port, f.quat_wxyz.shape[0], n)
+                t_prev, t = t, clock(f)
+                if f.restarted:
+                    stats.restarts += 1
+                    warn(
+                        f"{stream.port}: the IMU board restarted (frame {f.seq}, board time "
+                        f"{f.t_us * 1e-6:.3f} s) after t={t_prev:.3f} s; time goes on from there "
+                        "by one frame interval"
+                    )
                 if t > duration:
+                    if not calibrated:
+                        raise ValueError(
+                            f"{stream.port}: the run ended at t={t_prev:.2f} s, before the "
+                            f"calibration window (t <= {calibration_s:g} s) was complete: "
+                            "no estimates"
+                        )
                     return stats
                 quat = f.quat_wxyz
                 if raw:
                     if f.gyro is None:
                         raise ValueError(f"{stream.port}: raw mode expected, the board sends fused")
-                    dt = t - last_t if filters[0].R is not None else 0.0
-                    R = [
-                        flt.update(dt, f.gyro[i], f.accel[i], f.mag[i])
-                        for i, flt in enumerate(filters)
-                    ]
-                    quat = matrix_to_quat_wxyz(np.array(R))
-                last_t = t
+                    R = []
+                    for i, flt in enumerate(filters):
+                        dt = t - filtered_at[i] if flt.R is not None else 0.0
+                        R.append(_mahony_step(flt, dt, f.gyro[i], f.accel[i], f.mag[i]))
+                        if flt.R is not None and np.isfinite(R[-1]).all():
+                            filtered_at[i] = t
+                    R = np.array(R)
+                    ok = np.isfinite(R).all(axis=(1, 2))
+                    quat = np.full((n, 4), np.nan)
+                    if ok.any():
+                        quat[ok] = matrix_to_quat_wxyz(R[ok])
+                faults = quaternion_faults(quat)
+                for i in np.flatnonzero(faults):
+                    if not stats.bad[i]:
+                        warn(
+                            f"{stream.port}: imu{i + 1}: {QUAT_FAULTS[faults[i]]} at t={t:.3f} s "
+                            f"(frame {f.seq}); frames with a bad report are skipped and counted"
+                        )
+                    stats.bad[i] += 1
                 lengths = None
                 if motors is not None:
                     lengths = motors.read_lengths()
                 tendons = None if tendon_of is None else lengths[tendon_of]
-                frame = Frame(t, quat, tendon_lengths=tendons)
+                frame = Frame(t, quat, valid=not faults.any(), tendon_lengths=tendons)
                 if recorder is not None:
                     row = {"t": t, "host_t": f.host_time, "mcu_seq": float(f.seq)}
                     for i in range(n):
@@ -193,10 +341,16 @@ def run_live(
                         continue
                     # Window complete: calibrate from exactly the frames reprocessing will use,
                     # then estimate them (late) and this one, in order.
-                    window = np.array([p.quat_wxyz for p, _ in pending if p.t <= calibration_s])
-                    cal = calibrate_window(window, robot)
+                    window = [p for p, _ in pending if p.t <= calibration_s]
+                    try:
+                        cal = calibrate_window(np.array([p.quat_wxyz for p in window]), robot)
+                    except ValueError as e:
+                        raise ValueError(
+                            f"{stream.port}: {e}; keep the robot straight and still until the "
+                            f"IMUs report (the window is t <= {calibration_s:g} s)"
+                        ) from None
                     if tendon_of is not None:  # the tendons' zeros, from the same window
-                        zeros = [p.tendon_lengths for p, _ in pending if p.t <= calibration_s]
+                        zeros = [p.tendon_lengths for p in window if p.valid]
                         cal = replace(cal, tendons=calibrate_tendons(robot, np.array(zeros)))
                     estimator.reset(cal)
                     calibrated = True
@@ -208,15 +362,17 @@ def run_live(
                     lat = time.monotonic() - received.host_time
                     stats.frames += 1
                     if received is f:
-                        stats.latencies_s.append(lat)
+                        stats.latency.add(lat)
                         if lat > period:
                             stats.behind += 1
                     if est_file is not None:
                         row = est.row()
-                        if not header_written:
-                            est_file.write(",".join(row) + "\n")
-                            header_written = True
-                        est_file.write(",".join(_cell(v) for v in row.values()) + "\n")
+                        if est_columns is None:
+                            est_columns = list(row)
+                            est_file.write(",".join(est_columns) + "\n")
+                        est_file.write(
+                            ",".join(_cell(row.get(c, math.nan)) for c in est_columns) + "\n"
+                        )
                     if view is not None:
                         view.offer(est.t, est.q, est.lengths)
                     if control is not None and calibrated and received is f:
@@ -315,8 +471,8 @@ def _cell(v: float) -> str:
 
 def _status(est: Estimate, stats: LiveStats) -> str:
     drift = " ".join(f"{math.degrees(d):+.1f}" for d in est.drift)
-    lat = stats.latencies_s[-50:] or [math.nan]
+    lat = stats.latency.recent() or [math.nan]
     return (
         f"t={est.t:7.2f} s  frames {stats.frames}  latency {1e3 * np.median(lat):.2f} ms  "
-        f"drift [deg] {drift}  behind {stats.behind}"
+        f"drift [deg] {drift}  behind {stats.behind}  bad {_counts(stats.bad)}"
     )

@@ -19,6 +19,8 @@ TOL_EXACT = 1e-9
 TOL_IMPORT = 1e-12
 #: ... and after the round trip through frames.csv (12 significant digits).
 TOL_CSV = 1e-11
+#: A live run's estimates against ``pcc reprocess`` of its recording (CSV round trip of both).
+TOL_LIVE_REPROCESS = 1e-9
 
 #: A copy of ``shared/testvectors/pcc_vectors.json`` ships with the tests so a plain clone can
 #: run them; ``test_kinematics`` checks the copy against the shared original when it is beside us.
