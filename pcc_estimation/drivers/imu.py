@@ -79,7 +79,8 @@ class ImuStream:
 
     @property
     def stats(self):
-        """The decoder's counts: frames, CRC errors, bad headers, skipped bytes, dropped."""
+        """The decoder's counts: frames, CRC errors, bad headers, skipped bytes, dropped,
+        restarts, frames of another IMU count."""
         return self.decoder.stats
 
     def send(self, data: bytes) -> None:
