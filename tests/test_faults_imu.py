@@ -467,11 +467,14 @@ class _MemoryProbe:
     """Stands where the 3D view does (offered every estimate): hands the board one token per
     frame estimated as it arrives, and measures memory growth from estimate ``marks[0]`` to
     ``marks[3]`` (Python objects) and ``marks[1]`` to ``marks[2]`` (all allocations, numpy's
-    too: traced from ``marks[0]`` on, so that free lists are full by then)."""
+    too, made by the package's own code: traced from ``marks[0]`` on, so that free lists are
+    full by then; what pytest, other threads and earlier tests allocate meanwhile is noise of
+    several kB and not the loop's)."""
 
     def __init__(self, tokens: threading.Semaphore, marks: tuple[int, int, int, int]) -> None:
         self.tokens, self.k, self.marks = tokens, 0, marks
         self.blocks = self.traced = 0
+        self._snapshot = None
 
     def offer(self, t, q, lengths=None) -> None:
         self.k += 1
@@ -484,7 +487,12 @@ class _MemoryProbe:
         if self.k == start:
             tracemalloc.start()
         elif self.k in (m1, m2):
-            self.traced = tracemalloc.get_traced_memory()[0] - self.traced
+            ours = [tracemalloc.Filter(True, "*pcc_estimation*")]
+            snapshot = tracemalloc.take_snapshot().filter_traces(ours)
+            if self._snapshot is not None:
+                diff = snapshot.compare_to(self._snapshot, "filename")
+                self.traced = sum(d.size_diff for d in diff)
+            self._snapshot = snapshot
         if self.k == m2:
             tracemalloc.stop()
 
@@ -519,7 +527,8 @@ def test_memory_flat_over_a_long_run(tmp_path, sim):
         tracemalloc.stop()
         board.close()
     assert probe.k == stop
-    # Noise (free lists, what other threads hold): tens of blocks, 0.5-1.5 kB; one object a
-    # frame would be 2000 blocks, the old latency list 18 kB.
-    assert probe.blocks < 0.1 * (stop - start), probe.blocks
+    # Noise (free lists, what other threads and earlier tests hold): up to a few hundred blocks
+    # in a full run, and under 1.5 kB of the package's own allocations; one object a frame would
+    # be 2000 blocks, the old latency list 22 kB.
+    assert probe.blocks < 0.5 * (stop - start), probe.blocks
     assert probe.traced < 8 * (m2 - m1), probe.traced
