@@ -78,7 +78,7 @@ def test_constant_velocity_model_runs():
     df = make_estimator("smoother", motion="constant-velocity").run(rec)
     s = ev.summarize(ev.frame_errors(rec, df), rec)
     assert s["tip_err_pct"] < 0.6
-    with pytest.raises(ValueError, match="motion must be"):
+    with pytest.raises(ValueError, match="motion=spline: must be one of random-walk"):
         make_estimator("graph", motion="spline").run(rec)
 
 

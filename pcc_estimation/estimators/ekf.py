@@ -33,6 +33,7 @@ from ..factors.pcc_factors import left_jacobian_inverse, rot_z
 from .base import Estimate, Estimator
 from .lengths import TendonReading
 from .noise import ImuModelParams
+from .params import param
 
 __all__ = ["EKFParams", "EKFEstimator"]
 
@@ -43,9 +44,12 @@ Array = NDArray[np.float64]
 class EKFParams(ImuModelParams):
     """Noise model of the EKF (:class:`ImuModelParams` and the below)."""
 
-    gate_probability: float = 0.9999  # innovations beyond this chi-square(3) quantile are gated
-    reset_drift_sigma_deg: float = 45.0  # drift std when testing (and taking) a jump, deg
-    jump_after: int = 2  # consecutive gated frames a drift jump must persist before it is taken
+    # Innovations beyond this chi-square(3) quantile are gated (1 would be an infinite gate).
+    gate_probability: float = param(0.9999, gt=0, lt=1)
+    # Drift std when testing (and taking) a jump
+    reset_drift_sigma_deg: float = param(45.0, "deg", gt=0)
+    # Consecutive gated frames a drift jump must persist before it is taken
+    jump_after: int = param(2, ge=1)
 
 
 @dataclass(frozen=True, eq=False)

@@ -29,6 +29,7 @@ from ..recording import Recording
 from .base import Estimate, Estimator, frames_of
 from .lengths import TendonReading
 from .noise import ImuModelParams
+from .params import param
 
 __all__ = ["GraphParams", "GraphEstimator", "SmootherParams", "SmootherEstimator"]
 
@@ -42,36 +43,39 @@ class GraphParams(ImuModelParams):
     # Loss of the drift walk: "cauchy" (redescending: a magnetometer-loss jump costs about the
     # same whatever its size, so the IMU factors move the drift across it at once), "huber" or
     # "none".
-    robust: str = "cauchy"
-    robust_k: float = 1.0  # M-estimator scale, in sigmas of the drift step
-    motion: str = "random-walk"  # model of q: "random-walk" or "constant-velocity"
+    robust: str = param("cauchy", choices=("cauchy", "huber", "none"))
+    robust_k: float = param(1.0, "sigma", gt=0)  # M-estimator scale, in sigmas of the drift step
+    # model of q
+    motion: str = param("random-walk", choices=("random-walk", "constant-velocity"))
     # Constant velocity: random walk of dq/dt, rad/s/sqrt(s), and the small q noise left over.
-    velocity_walk: float = 2.0
-    prior_velocity_sigma: float = 0.05  # rad/s, at calibration
+    velocity_walk: float = param(2.0, "rad/s/sqrt(s)", gt=0)
+    prior_velocity_sigma: float = param(0.05, "rad/s", gt=0)  # at calibration
 
 
 @dataclass(frozen=True)
 class SmootherParams(GraphParams):
     """:class:`GraphParams` plus the smoother's window."""
 
-    lag: float = 1.0  # fixed-lag window, s
-    batch: bool = False  # offline: one graph over the whole recording, smoothed (run() only)
-    relinearize_threshold: float = 0.01  # ISAM2 relinearisation threshold of q (and v), rad
-    drift_relinearize_threshold: float = 3e-4  # ... of the drift angles, rad
-    relinearize_skip: int = 1  # ISAM2 checks for relinearisation every this many updates
+    lag: float = param(1.0, "s", gt=0)  # fixed-lag window
+    batch: bool = param(False)  # offline: one graph over the whole recording, smoothed (run() only)
+    # ISAM2 relinearisation threshold of q (and v), rad (0: relinearise on every move)
+    relinearize_threshold: float = param(0.01, "rad", ge=0)
+    drift_relinearize_threshold: float = param(3e-4, "rad", ge=0)  # ... of the drift angles
+    # ISAM2 checks for relinearisation every this many updates
+    relinearize_skip: int = param(1, ge=1)
     # Frames that share one smoother timestamp, so they leave the window together. With one
     # frame per timestamp gtsam's IncrementalFixedLagSmoother relinearises every factor of the
     # window at each update (measured: ~180 Python callbacks, 12 ms per update at 100 Hz, 1 s
     # lag); with two or more, two callbacks and 0.3 ms. The window then spans lag to lag plus
     # (marginalize_every - 1) frames.
-    marginalize_every: int = 2
+    marginalize_every: int = param(2, ge=1)
     # Further ISAM2 steps in a frame whose drift estimate moved by more than iterate_above_deg
     # from the last frame (a jump), while the newest estimate still moves by over settle_tol.
-    extra_iterations: int = 5
-    iterate_above_deg: float = 0.5  # deg
-    settle_tol: float = 1e-5  # rad
-    std: bool = True  # compute marginal standard deviations (*_std columns)
-    batch_max_iterations: int = 20  # Gauss-Newton iterations of the batch mode
+    extra_iterations: int = param(5, ge=0)
+    iterate_above_deg: float = param(0.5, "deg", ge=0)
+    settle_tol: float = param(1e-5, "rad", ge=0)
+    std: bool = param(True)  # compute marginal standard deviations (*_std columns)
+    batch_max_iterations: int = param(20, ge=1)  # Gauss-Newton iterations of the batch mode
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,11 +122,7 @@ class _FactorGraphBase(Estimator):
         return [f"imu{i}_torsion" for i in range(1, self.calibration.n + 1)]
 
     def _const_velocity(self) -> bool:
-        if self.params.motion not in ("random-walk", "constant-velocity"):
-            raise ValueError(
-                f"{self.name}: motion must be 'random-walk' or 'constant-velocity', "
-                f"got {self.params.motion!r}"
-            )
+        # GraphParams declares the two motion models as the only choices (checked on creation).
         return self.params.motion == "constant-velocity"
 
     def _frame_factors(

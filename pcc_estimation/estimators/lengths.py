@@ -28,6 +28,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ..calibration import TendonCalibration
+from .params import param, validate_fields
 
 __all__ = [
     "TendonParams",
@@ -44,18 +45,25 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class TendonParams:
-    """How an estimator uses tendon lengths (fields shared by every estimator's parameters)."""
+    """How an estimator uses tendon lengths (fields shared by every estimator's parameters).
 
-    use_tendons: bool = True  # False: declared lengths, tendons ignored
+    Every parameter class derives from this one, so its ``__post_init__`` checks every field
+    of every estimator's parameters against its declaration (:func:`~.params.param`).
+    """
+
+    use_tendons: bool = param(True)  # False: declared lengths, tendons ignored
     # Std of one tendon length against the PCC model, mm: encoder noise plus what stretch and
-    # friction leave over.
-    tendon_sigma_mm: float = 0.5
+    # friction leave over. Positive: it is the only variance of a first reading.
+    tendon_sigma_mm: float = param(0.5, "mm", gt=0)
     # Filters: random walk of a segment length, m/sqrt(s). Lengths change as fast as the bending
     # that loads them (6-8 % of 0.375 m within a 2 s move), so this is loose: the filter follows
-    # the tendons within a frame and smooths only what is faster than that.
-    length_walk: float = 0.01
+    # the tendons within a frame and smooths only what is faster than that. 0: constant lengths.
+    length_walk: float = param(0.01, "m/sqrt(s)", ge=0)
     # Filters: std of the tendons' least-squares q as a measurement of q, deg (0: not used).
-    tendon_q_sigma_deg: float = 5.0
+    tendon_q_sigma_deg: float = param(5.0, "deg", ge=0)
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
 
 
 @dataclass(frozen=True, eq=False)

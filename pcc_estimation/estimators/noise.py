@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from ..calibration import Calibration, orientation_sigma
 from .lengths import TendonParams
+from .params import param
 
 __all__ = ["ImuModelParams", "TORSION_STATE_DEG"]
 
@@ -30,21 +31,22 @@ class ImuModelParams(TendonParams):
 
     # IMU orientation noise per axis, deg; None: from the calibration window's scatter
     # (RMS angle / sqrt(3)), floored at min_orientation_sigma_deg.
-    orientation_sigma_deg: float | None = None
-    min_orientation_sigma_deg: float = 0.1  # deg
+    orientation_sigma_deg: float | None = param(None, "deg", kind=float, gt=0, optional=True)
+    min_orientation_sigma_deg: float = param(0.1, "deg", gt=0)
     # Torsion state per IMU (the material's twist about the backbone, which PCC does not have),
     # a stationary mean-reverting process: std per segment below and at the IMU, deg (0: no
     # torsion state, the PCC model exactly), and correlation time, s. The graphs build it from
     # factors.torsion_factors, the EKF as an Ornstein-Uhlenbeck state: the same model.
-    torsion_deg: float = TORSION_STATE_DEG
-    torsion_time: float = 1.0
-    # Random walk of q: per-frame sigma = q_walk * sqrt(dt), rad/sqrt(s).
-    q_walk: float = 0.5
+    torsion_deg: float = param(TORSION_STATE_DEG, "deg", ge=0)
+    torsion_time: float = param(1.0, "s", gt=0)
+    # Random walk of q: per-frame sigma = q_walk * sqrt(dt), rad/sqrt(s). The walks and priors
+    # are standard deviations of noise models (gtsam's and the EKF's): positive.
+    q_walk: float = param(0.5, "rad/sqrt(s)", gt=0)
     # Random walk of each drift angle: per-frame sigma = drift_walk_deg * sqrt(dt), deg/sqrt(s).
-    drift_walk_deg: float = 0.1
+    drift_walk_deg: float = param(0.1, "deg/sqrt(s)", gt=0)
     # Priors at calibration (straight, drift zero), deg.
-    prior_q_sigma_deg: float = 0.5
-    prior_drift_sigma_deg: float = 0.2
+    prior_q_sigma_deg: float = param(0.5, "deg", gt=0)
+    prior_drift_sigma_deg: float = param(0.2, "deg", gt=0)
 
     def orientation_sigma(self, calibration: Calibration) -> NDArray[np.float64]:
         """Per-IMU orientation noise, rad, shape (n,)."""

@@ -28,6 +28,7 @@ from ..kinematics import (
 from ..recording import Recording
 from .base import Estimate, Estimator
 from .lengths import TendonParams, TendonReading
+from .params import param
 
 __all__ = [
     "baseline_q",
@@ -199,18 +200,20 @@ class BaselineEstimator(_ChainEstimator):
 class ReferenceParams(TendonParams):
     """Parameters of the seed's Algorithm 1."""
 
-    gain: float = 0.5  # step gain alpha of seed eq. 10
-    tol: float = 1e-9  # stop when the residual norm |Delta R| (Frobenius) falls below this
-    step_tol: float = 1e-10  # ... or when the update |Delta q| (rad) falls below this
-    max_iter: int = 100  # iteration cap; reaching it is reported as non-convergence
+    # Step gain alpha of seed eq. 10: a fraction of the Gauss-Newton step (above 1 overshoots).
+    gain: float = param(0.5, gt=0, le=1)
+    # Stop when the residual norm |Delta R| (Frobenius) falls below this
+    tol: float = param(1e-9, ge=0)
+    step_tol: float = param(1e-10, "rad", ge=0)  # ... or when the update |Delta q| does
+    max_iter: int = param(100, ge=1)  # iteration cap; reaching it is reported as non-convergence
     # Pseudo-inverse cut-off: singular values of J below rcond * the largest are dropped, so a
     # direction the reading does not determine (drift where it looks like bending) is not
-    # stepped along, instead of diverging on noise.
-    rcond: float = 1e-2
+    # stepped along, instead of diverging on noise. 0: no cut-off; 1 would drop all but one.
+    rcond: float = param(1e-2, ge=0, lt=1)
     # Torsion allowance, deg: as the closed form's (a dead band on the drift's change from the
     # previous frame, scaled by the reading's observability). 0, the default, is the seed's
     # Algorithm 1 as printed: every frame solved afresh, nothing carried over.
-    torsion_deg: float = 0.0
+    torsion_deg: float = param(0.0, "deg", ge=0)
 
 
 def _seg_rotation_and_jacobian(dx: float, dy: float, s: float) -> tuple[Array, Array, Array]:
@@ -485,19 +488,19 @@ class ClosedFormParams(TendonParams):
     # is re-estimated again only once observability exceeds resume_observability (hysteresis,
     # so a pose near the threshold does not toggle between held and solved on noise). At
     # 0.3 deg orientation noise, 0.05 bounds the per-frame drift noise near 0.1 rad.
-    min_observability: float = 0.05
-    resume_observability: float = 0.08
+    min_observability: float = param(0.05, ge=0, le=1)
+    resume_observability: float = param(0.08, ge=0, le=1)
     # Each IMU follows one of the two roots (branch); it changes to the other only when that one
     # is nearer the previous drift by more than this margin, deg, so noise cannot flip roots
     # where the two are close.
-    switch_margin_deg: float = 5.0
+    switch_margin_deg: float = param(5.0, "deg", ge=0)
     # Torsion allowance, deg: a reading's torsion up to this (per unit of observability) is
     # taken as torsion, not drift; the drift moves only by what exceeds it (a dead band that
     # keeps a few degrees of real torsion out of the drift). 0: exact per-frame solution.
-    torsion_deg: float = CLOSED_FORM_TORSION_DEG
+    torsion_deg: float = param(CLOSED_FORM_TORSION_DEG, "deg", ge=0)
     # Root gaps (deg) below this are reported as ambiguous (imu{i}_ambiguous), the two exact
-    # explanations of the reading being too close to tell apart on noise.
-    ambiguous_gap_deg: float = 10.0
+    # explanations of the reading being too close to tell apart on noise (gaps are at most 180).
+    ambiguous_gap_deg: float = param(10.0, "deg", ge=0, le=180)
 
 
 def _select_roots(
