@@ -87,6 +87,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import numbers
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -95,6 +96,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from .argtypes import finite_float, int_at_least, nonneg_float, number, positive_float
 from .kinematics import (
     E_Z,
     drift_rotation,
@@ -337,27 +339,45 @@ class Scenario:
         def put(name: str, value: Any) -> None:
             object.__setattr__(self, name, value)
 
+        def check(keys: tuple[str, ...], low: str) -> None:
+            # Every number of a scenario must be finite: an infinite rate or duration would
+            # make a simulation that never ends, not an error.
+            for key in keys:
+                v = getattr(self, key)
+                ok = not isinstance(v, bool) and isinstance(v, numbers.Real) and math.isfinite(v)
+                if ok and low:
+                    ok = v > 0 if low == ">" else v >= 0
+                if not ok:
+                    what = f" {low} 0" if low else ""
+                    raise ValueError(f"{key} must be a finite number{what}, got {v!r}")
+
+        def finite(key: str, values: Any) -> None:
+            if not np.all(np.isfinite(np.asarray(values, dtype=float))):
+                raise ValueError(f"{key} must be finite numbers, got {values!r}")
+
         n = self.n_segments
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
             raise ValueError(f"n_segments must be a positive integer, got {n!r}")
         put("n_segments", int(n))
         if self.lengths is not None:
             put("lengths", tuple(float(v) for v in self.lengths))
+            finite("lengths", self.lengths)
             if len(self.lengths) != n or any(not v > 0 for v in self.lengths):
                 raise ValueError(f"lengths must be {n} positive numbers (m), got {self.lengths}")
-        for key in (
-            "rate_hz",
-            "motion_bandwidth_hz",
-            "max_bend_deg",
-            "tendon_radius",
-            "torsion_bandwidth_hz",
-            "heading_bandwidth_hz",
-            "bend_duration",
-        ):
-            if not getattr(self, key) > 0:
-                raise ValueError(f"{key} must be positive, got {getattr(self, key)!r}")
-        if not self.straight_until >= 0:
-            raise ValueError(f"straight_until must be >= 0 s, got {self.straight_until!r}")
+        check(
+            (
+                "rate_hz",
+                "motion_bandwidth_hz",
+                "max_bend_deg",
+                "tendon_radius",
+                "torsion_bandwidth_hz",
+                "heading_bandwidth_hz",
+                "bend_duration",
+            ),
+            ">",
+        )
+        check(("straight_until", "hold", "transition"), ">=")
+        check(("duration",), "")
         if not self.duration > self.straight_until:
             raise ValueError(
                 f"duration ({self.duration} s) must be longer than straight_until "
@@ -367,6 +387,7 @@ class Scenario:
             raise ValueError(f"motion must be one of {MOTIONS}, got {self.motion!r}")
         if self.poses is not None:
             put("poses", tuple(tuple(float(v) for v in p) for p in self.poses))
+            finite("poses", [v for p in self.poses for v in p])
             if not self.poses or any(len(p) != 2 * n for p in self.poses):
                 raise ValueError(
                     f"poses must be a non-empty list of flat (dx1, dy1, ...) poses of "
@@ -388,27 +409,28 @@ class Scenario:
                     _unit_quat(m, f"imu_mount_wxyz[{k}]") for k, m in enumerate(self.imu_mount_wxyz)
                 ),
             )
-        for key in (
-            "drift_rate_deg_per_min",
-            "drift_walk_deg_per_sqrt_min",
-            "jump_deg",
-            "noise_deg",
-            "gyro_noise",
-            "gyro_bias",
-            "accel_noise",
-            "mag_noise",
-            "mag_dropout",
-            "tendon_noise",
-            "shortening_per_rad",
-            "tendon_stretch_per_rad",
-            "board_twist_max_deg",
-            "torsion_deg",
-            "heading_disturbance_deg",
-            "imu_skew",
-            "bend_amplitude_deg",
-        ):
-            if not getattr(self, key) >= 0:
-                raise ValueError(f"{key} must be >= 0, got {getattr(self, key)!r}")
+        check(
+            (
+                "drift_rate_deg_per_min",
+                "drift_walk_deg_per_sqrt_min",
+                "jump_deg",
+                "noise_deg",
+                "gyro_noise",
+                "gyro_bias",
+                "accel_noise",
+                "mag_noise",
+                "mag_dropout",
+                "tendon_noise",
+                "shortening_per_rad",
+                "tendon_stretch_per_rad",
+                "board_twist_max_deg",
+                "torsion_deg",
+                "heading_disturbance_deg",
+                "imu_skew",
+                "bend_amplitude_deg",
+            ),
+            ">=",
+        )
         jumps = []
         for j in self.jumps:
             j = j if isinstance(j, DriftJump) else DriftJump(*j)
@@ -418,6 +440,7 @@ class Scenario:
                 raise ValueError(
                     f"jump {j}: t must be after the calibration window ({self.straight_until} s)"
                 )
+            finite(f"jump {j}", [j.t, j.angle_deg])
             jumps.append(DriftJump(float(j.t), int(j.imu), float(j.angle_deg)))
         put("jumps", tuple(jumps))
         if self.random_jumps < 0 or int(self.random_jumps) != self.random_jumps:
@@ -427,9 +450,11 @@ class Scenario:
             put("board_twist_deg", tuple(float(v) for v in self.board_twist_deg))
             if len(self.board_twist_deg) != n:
                 raise ValueError(f"board_twist_deg must have {n} values (deg)")
+            finite("board_twist_deg", self.board_twist_deg)
         put(
             "calibration_bend_planes_deg", tuple(float(v) for v in self.calibration_bend_planes_deg)
         )
+        finite("calibration_bend_planes_deg", self.calibration_bend_planes_deg)
         if not self.duration > self.motion_start:
             raise ValueError(
                 f"duration ({self.duration} s) must be longer than the calibration windows "
@@ -437,6 +462,7 @@ class Scenario:
             )
         if self.mocap_until is not None:
             put("mocap_until", float(self.mocap_until))
+            finite("mocap_until", self.mocap_until)
             if not self.mocap:
                 raise ValueError("mocap_until needs mocap=True (motion-capture columns)")
             if not self.mocap_until > self.straight_until:
@@ -1034,26 +1060,32 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--name", default=None, help="recording name (default: the preset's)")
     g.add_argument(
         "--segments",
-        type=int,
+        type=int_at_least(1),
         metavar="N",
         default=None,
         help="number of segments and IMUs; per-segment preset values that no longer fit are "
         "reset to their defaults and preset jumps on missing IMUs are dropped",
     )
     g.add_argument(
-        "--length", type=float, metavar="M", default=None, help="total length, m, split equally"
+        "--length",
+        type=positive_float("m"),
+        metavar="M",
+        default=None,
+        help="total length, m, split equally",
     )
-    g.add_argument("--rate", type=float, metavar="HZ", default=None, help="frame rate, Hz")
+    g.add_argument(
+        "--rate", type=positive_float("Hz"), metavar="HZ", default=None, help="frame rate, Hz"
+    )
     g.add_argument(
         "--duration",
-        type=float,
+        type=positive_float("s"),
         metavar="S",
         default=None,
         help="recording length including the calibration window, s",
     )
     g.add_argument(
         "--straight-until",
-        type=float,
+        type=nonneg_float("s"),
         metavar="S",
         default=None,
         help="end of the straight, drift-free calibration window, s",
@@ -1065,31 +1097,33 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
         help="static: held poses (Table-I sweep); dynamic: smooth random motion; "
         "random: i.i.d. random held poses",
     )
-    g.add_argument("--hold", type=float, metavar="S", default=None, help="time per held pose, s")
+    g.add_argument(
+        "--hold", type=nonneg_float("s"), metavar="S", default=None, help="time per held pose, s"
+    )
     g.add_argument(
         "--transition",
-        type=float,
+        type=nonneg_float("s"),
         metavar="S",
         default=None,
         help="smooth transition between poses (and dynamic ramp-in), s",
     )
     g.add_argument(
         "--max-bend",
-        type=float,
+        type=positive_float("deg"),
         metavar="DEG",
         default=None,
         help="largest bending angle per segment of random/dynamic motion, deg",
     )
     g.add_argument(
         "--bandwidth",
-        type=float,
+        type=positive_float("Hz"),
         metavar="HZ",
         default=None,
         help="highest frequency of dynamic motion, Hz",
     )
     g.add_argument(
         "--base-wxyz",
-        type=float,
+        type=finite_float(),
         nargs=4,
         metavar=("W", "X", "Y", "Z"),
         default=None,
@@ -1097,7 +1131,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--imu-s",
-        type=float,
+        type=number(gt=0, le=1),
         nargs="+",
         metavar="S",
         default=None,
@@ -1105,21 +1139,21 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--drift-rate",
-        type=float,
+        type=nonneg_float("deg/min"),
         metavar="DEG_PER_MIN",
         default=None,
         help="magnitude of each IMU's linear drift ramp, deg/min (random sign per IMU)",
     )
     g.add_argument(
         "--drift-walk",
-        type=float,
+        type=nonneg_float("deg/sqrt(min)"),
         metavar="DEG_PER_SQRT_MIN",
         default=None,
         help="random-walk intensity of the drift, deg/sqrt(min)",
     )
     g.add_argument(
         "--jump",
-        type=float,
+        type=finite_float(),
         nargs=3,
         action="append",
         metavar=("T", "IMU", "DEG"),
@@ -1135,21 +1169,21 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--random-jumps",
-        type=int,
+        type=int_at_least(0),
         metavar="N",
         default=None,
         help="number of extra jumps at random times and IMUs after calibration",
     )
     g.add_argument(
         "--jump-deg",
-        type=float,
+        type=nonneg_float("deg"),
         metavar="DEG",
         default=None,
         help="magnitude of random jumps, deg (random sign)",
     )
     g.add_argument(
         "--noise",
-        type=float,
+        type=nonneg_float("deg"),
         metavar="DEG",
         default=None,
         help="orientation noise of the IMU reports, deg std per axis",
@@ -1171,7 +1205,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--occlusion",
-        type=float,
+        type=number(ge=0, lt=1),
         metavar="FRACTION",
         default=None,
         help="fraction of motion-capture frames blanked per body, in [0, 1)",
@@ -1187,7 +1221,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     r = parser.add_argument_group("real-world effects (beyond PCC)")
     r.add_argument(
         "--board-twist",
-        type=float,
+        type=finite_float("deg"),
         nargs="+",
         metavar="DEG",
         default=None,
@@ -1195,35 +1229,35 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     )
     r.add_argument(
         "--twist-max",
-        type=float,
+        type=nonneg_float("deg"),
         metavar="DEG",
         default=None,
         help="random undeclared board twists, uniform in +/- DEG (unless --board-twist)",
     )
     r.add_argument(
         "--torsion",
-        type=float,
+        type=nonneg_float("deg"),
         metavar="DEG",
         default=None,
         help="bound of each segment's smooth time-varying torsion, deg",
     )
     r.add_argument(
         "--heading-disturbance",
-        type=float,
+        type=nonneg_float("deg"),
         metavar="DEG",
         default=None,
         help="bound of a smooth heading disturbance common to all IMUs, deg",
     )
     r.add_argument(
         "--imu-skew",
-        type=float,
+        type=nonneg_float("s"),
         metavar="S",
         default=None,
         help="delay between reading one IMU and the next within a frame, s",
     )
     r.add_argument(
         "--calibration-bends",
-        type=float,
+        type=finite_float("deg"),
         nargs="*",
         metavar="PLANE_DEG",
         default=None,
@@ -1231,37 +1265,41 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
         "(e.g. 0 90), declared in the meta's calibration.bends",
     )
     r.add_argument(
-        "--bend-duration", type=float, metavar="S", default=None, help="length of each bend window"
+        "--bend-duration",
+        type=positive_float("s"),
+        metavar="S",
+        default=None,
+        help="length of each bend window",
     )
     r.add_argument(
         "--bend-amplitude",
-        type=float,
+        type=nonneg_float("deg"),
         metavar="DEG",
         default=None,
         help="largest bending angle of the calibration bends, deg",
     )
     r.add_argument(
         "--shortening",
-        type=float,
+        type=nonneg_float("1/rad"),
         metavar="FRACTION_PER_RAD",
         default=None,
         help="axial compliance: fraction of a segment's length lost per rad of its bending",
     )
     r.add_argument(
         "--tendon-stretch",
-        type=float,
+        type=nonneg_float("m/rad"),
         metavar="M_PER_RAD",
         default=None,
         help="stretch of a loaded tendon, m per rad of bending towards it",
     )
     r.add_argument(
         "--mocap-until",
-        type=float,
+        type=nonneg_float("s"),
         metavar="S",
         default=None,
         help="declare calibration.mocap_until: motion capture may calibrate the mountings",
     )
-    g.add_argument("--seed", type=int, default=None, help="random seed (integer >= 0)")
+    g.add_argument("--seed", type=int_at_least(0), default=None, help="random seed (integer >= 0)")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
