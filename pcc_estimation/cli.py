@@ -19,8 +19,24 @@ import numpy as np
 import pandas as pd
 
 from . import __version__
+from .argtypes import (
+    OneLineParser,
+    finite_float,
+    id_list,
+    int_at_least,
+    nonneg_float,
+    number,
+    positive_float,
+)
 from .calibration import CALIBRATION_METHODS
-from .estimators import ESTIMATORS, make_estimator
+from .estimators import (
+    ESTIMATORS,
+    ParameterError,
+    check_estimator_params,
+    make_estimator,
+    parameter_help,
+    parameter_names,
+)
 from .kinematics import matrix_to_quat_wxyz
 from .recording import Recording, RecordingError, read_recording
 
@@ -52,23 +68,69 @@ class CliError(Exception):
 def _parse_kv(pairs: list[str] | None) -> dict[str, str]:
     out: dict[str, str] = {}
     for p in pairs or []:
-        if "=" not in p:
+        k, sep, v = p.partition("=")
+        if not sep or not k.strip():
             raise CliError(f"--param expects KEY=VALUE, got {p!r}")
-        k, v = p.split("=", 1)
+        if k.strip() in out:
+            raise CliError(f"--param {k.strip()} given twice")
         out[k.strip()] = v.strip()
     return out
 
 
+def _route_params(names: list[str], params: dict[str, str]) -> dict[str, dict[str, str]]:
+    """Each ``--param KEY=VALUE`` for every estimator of ``names`` that has KEY; a KEY that
+    none has is an error listing the valid ones."""
+    routed: dict[str, dict[str, str]] = {n: {} for n in names}
+    for key, value in params.items():
+        owners = [n for n in names if key in parameter_names(n)]
+        if not owners:
+            valid = sorted({k for n in names for k in parameter_names(n)})
+            raise CliError(
+                f"--param {key}: {', '.join(names)} ha{'s' if len(names) == 1 else 've'} "
+                f"no parameter {key!r} (valid: {', '.join(valid)})"
+            )
+        for n in owners:
+            routed[n][key] = value
+    return routed
+
+
+def _meta_params(name: str, rec: Recording) -> dict[str, Any]:
+    """Estimator ``name``'s parameters in the recording's ``meta.json`` (``"estimators":
+    {name: {key: value}}``), checked: a bad section, estimator name or value is one line
+    naming meta.json, the estimator and the key."""
+    section = rec.meta.extra.get("estimators")
+    if section is None:
+        return {}
+    src = Path(rec.source)
+    path = src.parent / "meta.json" if src.name == "frames.csv" else "meta.json"
+    if not isinstance(section, dict):
+        raise CliError(
+            f"{path}: estimators must be an object {{estimator: {{parameter: value}}}}, "
+            f"got {json.dumps(section)}"
+        )
+    unknown = [k for k in section if k not in ESTIMATORS]
+    if unknown:
+        raise CliError(
+            f"{path}: estimators: unknown estimator {unknown[0]!r} "
+            f"(choose from {', '.join(ESTIMATORS)})"
+        )
+    values = section.get(name, {})
+    if not isinstance(values, dict):
+        raise CliError(
+            f"{path}: estimators.{name} must be an object {{parameter: value}}, "
+            f"got {json.dumps(values)}"
+        )
+    return check_estimator_params(name, values, f"{path}: estimators.{name}", strict=True)
+
+
 def _estimator(name: str, params: dict[str, Any], rec: Recording | None = None):
     """Build an estimator; parameters from ``meta.json`` ("estimators": {name: {...}}) first,
-    then the command line's ``--param``."""
-    merged: dict[str, Any] = {}
-    if rec is not None:
-        merged.update((rec.meta.extra.get("estimators") or {}).get(name) or {})
-    merged.update(params)
+    then the command line's ``--param``, each checked against its declared range."""
     try:
+        merged = _meta_params(name, rec) if rec is not None else {}
+        merged.update(check_estimator_params(name, params))
         return make_estimator(name, **merged)
-    except (TypeError, ValueError) as e:
+    except ParameterError as e:
         raise CliError(str(e)) from None
 
 
@@ -108,6 +170,12 @@ def _estimator_help() -> str:
     return "estimators and their assumptions:\n" + "\n".join(
         textwrap.fill(line, 96, subsequent_indent="      ") for line in lines
     )
+
+
+def _parameters_help() -> str:
+    """Every estimator's parameters with default, range and unit (from their declarations)."""
+    head = 'estimator parameters (--param KEY=VALUE, or meta.json "estimators": {NAME: {...}}):'
+    return "\n".join([head, *parameter_help()])
 
 
 # --------------------------------------------------------------------------------------------
@@ -209,6 +277,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for n in names:
         if n not in ESTIMATORS:
             raise CliError(f"unknown estimator {n!r} (choose from {', '.join(ESTIMATORS)})")
+    params = _route_params(names, _parse_kv(args.param))
     if args.recordings:
         recs = [(Path(p).name, _load(p, args.skip_bad)) for p in args.recordings]
     else:
@@ -217,17 +286,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
         print(f"built-in recording: simulated scenario {DEFAULT_SCENARIO!r}, written to {builtin}")
         recs = [(DEFAULT_SCENARIO, rec)]
     rows = []
-    params = _parse_kv(args.param) if len(names) == 1 else {}
-    for n in names:  # bad parameters fail here, before any work is sent out
-        _estimator(n, params, recs[0][1])
+    for _, rec in recs:  # bad parameters fail here, before any work is sent out
+        for n in names:
+            _estimator(n, params[n], rec)
     if args.workers or args.scheduler:
         from .sweep import run_tasks
 
-        tasks = [(rec, n, params) for _, rec in recs for n in names]
+        tasks = [(rec, n, params[n]) for _, rec in recs for n in names]
         runs = iter(run_tasks(_compare_task, tasks, args.scheduler, args.workers))
     else:
         progress = sys.stderr.isatty() and not args.quiet
-        runs = (_compare_task((rec, n, params), progress) for _, rec in recs for n in names)
+        runs = (_compare_task((rec, n, params[n]), progress) for _, rec in recs for n in names)
     for label, rec in recs:
         ests: dict[str, pd.DataFrame] = {}
         errs: dict[str, pd.DataFrame] = {}
@@ -626,7 +695,7 @@ def cmd_control(args: argparse.Namespace) -> int:
     )
     open_loop = args.estimator == "open-loop"
     name = "closed-form" if open_loop else args.estimator  # open loop still records estimates
-    est = _estimator(name, {} if open_loop else _parse_kv(args.param))
+    est = _estimator(name, _parse_kv(args.param))
     duration = 2.0 + args.hold * len(targets)
     if not args.sim:
         return _control_on_hardware(args, robot, targets, est, open_loop)
@@ -755,7 +824,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     """The ``pcc`` argument parser (all sub-commands)."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="pcc",
         description="Shape estimation for soft continuum robots from embedded IMUs "
         "(piecewise constant curvature, drift-aware).",
@@ -786,7 +855,10 @@ def build_parser() -> argparse.ArgumentParser:
         )
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    from .simulate import add_scenario_arguments
+    from .simulate import SCENARIOS, add_scenario_arguments
+
+    # Dynamixel protocol 2.0 IDs: 0..252 (253 and up are reserved or broadcast).
+    motor_ids = id_list(0, 252)
 
     s = sub.add_parser(
         "simulate",
@@ -804,7 +876,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="run an estimator over a recording",
         description="Run one estimator over a recording and write the estimate CSV "
         "(one row per input frame, same t).",
-        epilog=_estimator_help(),
+        epilog=_estimator_help() + "\n\n" + _parameters_help(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     r.add_argument("recording", help="recording folder")
@@ -833,7 +905,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("estimates", help="estimate CSV from pcc reprocess")
     e.add_argument(
         "--since",
-        type=float,
+        type=finite_float("s"),
         help="evaluate frames with t > SINCE s (default: after the straight calibration window)",
     )
     e.add_argument("--figures", metavar="DIR", help="also write figures (PNG) into DIR")
@@ -854,10 +926,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--param",
         action="append",
         metavar="KEY=VALUE",
-        help="estimator parameter, when a single estimator is chosen",
+        help="estimator parameter (repeatable), for every chosen estimator that has KEY (an "
+        "error if none has it; see pcc reprocess --help)",
     )
     c.add_argument(
-        "--workers", type=int, help="run the (recording, estimator) pairs on N local Dask workers"
+        "--workers",
+        type=int_at_least(1),
+        help="run the (recording, estimator) pairs on N local Dask workers",
     )
     c.add_argument("--scheduler", metavar="ADDRESS", help="... or on this Dask scheduler")
     add_common(c)
@@ -898,14 +973,20 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     lv.add_argument("--sim", action="store_true", help="simulated robot and emulated IMU board")
-    lv.add_argument("--scenario", default="seed-dynamic", help="simulator preset for --sim")
-    lv.add_argument("--rate", type=float, help="frame rate for --sim, Hz")
+    lv.add_argument(
+        "--scenario",
+        default="seed-dynamic",
+        choices=sorted(SCENARIOS),
+        metavar="NAME",
+        help=f"simulator preset for --sim, one of {', '.join(sorted(SCENARIOS))}",
+    )
+    lv.add_argument("--rate", type=positive_float("Hz"), help="frame rate for --sim, Hz")
     lv.add_argument("--imu-port", help="serial port of the IMU board (hardware)")
-    lv.add_argument("--baud", type=int, default=115200, help="IMU port baud rate")
+    lv.add_argument("--baud", type=int_at_least(1), default=115200, help="IMU port baud rate")
     lv.add_argument("--meta", help="meta.json giving the robot geometry (hardware)")
     lv.add_argument(
         "--calibration",
-        type=float,
+        type=positive_float("s"),
         default=2.0,
         help="straight calibration window at the start, s (hardware)",
     )
@@ -913,8 +994,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--raw", action="store_true", help="raw IMU mode (AMG): Mahony filter on the host"
     )
     lv.add_argument("--motor-port", help="serial port of the Dynamixel tendon motors")
-    lv.add_argument("--motor-ids", help="comma-separated motor IDs, in tendon order")
-    lv.add_argument("--spool-radius", type=float, default=0.01, help="motor spool radius, m")
+    lv.add_argument(
+        "--motor-ids", type=motor_ids, help="comma-separated motor IDs, in tendon order"
+    )
+    lv.add_argument(
+        "--spool-radius", type=positive_float("m"), default=0.01, help="motor spool radius, m"
+    )
     lv.add_argument("--view", action="store_true", help="live 3D view of the shape (a window)")
     lv.add_argument(
         "--view-png", metavar="FILE", help="the live view drawn off-screen into FILE (headless)"
@@ -924,9 +1009,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="with --sim: record tendon lengths from emulated Dynamixel motors",
     )
-    lv.add_argument("--duration", type=float, default=10.0, help="seconds to run")
+    lv.add_argument("--duration", type=positive_float("s"), default=10.0, help="seconds to run")
     lv.add_argument("--estimator", default="closed-form", choices=est_names)
-    lv.add_argument("--param", action="append", metavar="KEY=VALUE", help="estimator parameter")
+    lv.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="estimator parameter (see pcc reprocess --help)",
+    )
     lv.add_argument("--record", metavar="DIR", help="record frames and estimates into DIR")
     lv.add_argument("--quiet", action="store_true", help="no status lines")
     lv.set_defaults(func=cmd_live)
@@ -946,8 +1036,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="BODY=NAME",
         help="project body (base, seg1, ...) = Motive rigid body name (repeatable)",
     )
-    im.add_argument("--offset", type=float, help="Motive time at the recording's t = 0, s")
-    im.add_argument("--max-offset", type=float, default=10.0, help="search range, s")
+    im.add_argument(
+        "--offset", type=finite_float("s"), help="Motive time at the recording's t = 0, s"
+    )
+    im.add_argument("--max-offset", type=positive_float("s"), default=10.0, help="search range, s")
     im.add_argument("--up", choices=["y", "z"], default="y", help="Motive's up axis")
     im.add_argument("--out", required=True, help="recording folder to write")
     add_common(im)
@@ -1016,13 +1108,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="motion-capture marker position -> mc_NAME_x, y, z (repeatable)",
     )
     rb.add_argument("--geometry", metavar="FILE", help="robot, rate, calibration (YAML or JSON)")
-    rb.add_argument("--lengths", nargs="+", type=float, metavar="L", help="segment lengths, m")
-    rb.add_argument("--imu-s", nargs="+", type=float, metavar="S", help="IMU arc fractions")
-    rb.add_argument("--rate", type=float, metavar="HZ", help="frame rate of the recording")
     rb.add_argument(
-        "--straight-until", type=float, metavar="S", help="straight calibration window, s"
+        "--lengths", nargs="+", type=positive_float("m"), metavar="L", help="segment lengths, m"
     )
-    rb.add_argument("--mocap-until", type=float, metavar="S", help="mc_seg bodies valid up to, s")
+    rb.add_argument(
+        "--imu-s", nargs="+", type=number(gt=0, le=1), metavar="S", help="IMU arc fractions"
+    )
+    rb.add_argument(
+        "--rate", type=positive_float("Hz"), metavar="HZ", help="frame rate of the recording"
+    )
+    rb.add_argument(
+        "--straight-until",
+        type=nonneg_float("s"),
+        metavar="S",
+        help="straight calibration window, s",
+    )
+    rb.add_argument(
+        "--mocap-until", type=nonneg_float("s"), metavar="S", help="mc_seg bodies valid up to, s"
+    )
     rb.add_argument("--name", help="recording name (default: the bag's)")
     rb.add_argument(
         "--stamp",
@@ -1032,7 +1135,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rb.add_argument(
         "--max-gap",
-        type=float,
+        type=nonneg_float("s"),
         default=0.5,
         metavar="S",
         help="do not interpolate across gaps between messages longer than this, s (frames there "
@@ -1067,31 +1170,53 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ct.add_argument("--sim", action="store_true", help="the simulated plant")
     ct.add_argument("--imu-port", help="serial port of the IMU board (hardware)")
-    ct.add_argument("--baud", type=int, default=115200, help="IMU port baud rate")
+    ct.add_argument("--baud", type=int_at_least(1), default=115200, help="IMU port baud rate")
     ct.add_argument("--motor-port", help="serial port of the Dynamixel motors (hardware)")
-    ct.add_argument("--motor-ids", help="comma-separated motor IDs, in tendon order (hardware)")
+    ct.add_argument(
+        "--motor-ids",
+        type=motor_ids,
+        help="comma-separated motor IDs, in tendon order (hardware)",
+    )
     ct.add_argument(
         "--target",
         nargs="+",
-        type=float,
+        type=finite_float("deg"),
         required=True,
         metavar="DEG",
         help="DX DY per segment for each target, deg (e.g. --target 30 0 45 0)",
     )
     ct.add_argument("--estimator", default="smoother", choices=["open-loop", *est_names])
-    ct.add_argument("--param", action="append", metavar="KEY=VALUE", help="estimator parameter")
-    ct.add_argument("--segments", type=int, default=1)
-    ct.add_argument("--length", type=float, default=0.375, help="total length, m")
-    ct.add_argument("--hold", type=float, default=8.0, help="seconds per target")
-    ct.add_argument("--rate", type=float, default=20.0, help="control rate, Hz")
-    ct.add_argument("--drift-rate", type=float, default=1.0, help="IMU drift, deg/min")
-    ct.add_argument("--jump-deg", type=float, default=20.0, help="drift jump of the last IMU")
-    ct.add_argument("--jump-at", type=float, default=6.0, help="time of the jump, s")
-    ct.add_argument("--load", type=float, default=0.0, help="bending a tip load adds, deg")
-    ct.add_argument("--load-from", type=float, default=2.0, help="load from this time, s")
-    ct.add_argument("--noise", type=float, default=0.3, help="IMU orientation noise, deg")
-    ct.add_argument("--seed", type=int, default=0)
-    ct.add_argument("--spool-radius", type=float, default=0.01, help="motor spool radius, m")
+    ct.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="estimator parameter (see pcc reprocess --help; with open-loop, of the "
+        "closed-form estimates it records)",
+    )
+    ct.add_argument("--segments", type=int_at_least(1), default=1)
+    ct.add_argument("--length", type=positive_float("m"), default=0.375, help="total length, m")
+    ct.add_argument("--hold", type=positive_float("s"), default=8.0, help="seconds per target")
+    ct.add_argument("--rate", type=positive_float("Hz"), default=20.0, help="control rate, Hz")
+    ct.add_argument(
+        "--drift-rate", type=finite_float("deg/min"), default=1.0, help="IMU drift, deg/min"
+    )
+    ct.add_argument(
+        "--jump-deg", type=finite_float("deg"), default=20.0, help="drift jump of the last IMU"
+    )
+    ct.add_argument("--jump-at", type=nonneg_float("s"), default=6.0, help="time of the jump, s")
+    ct.add_argument(
+        "--load", type=finite_float("deg"), default=0.0, help="bending a tip load adds, deg"
+    )
+    ct.add_argument(
+        "--load-from", type=nonneg_float("s"), default=2.0, help="load from this time, s"
+    )
+    ct.add_argument(
+        "--noise", type=nonneg_float("deg"), default=0.3, help="IMU orientation noise, deg"
+    )
+    ct.add_argument("--seed", type=int_at_least(0), default=0)
+    ct.add_argument(
+        "--spool-radius", type=positive_float("m"), default=0.01, help="motor spool radius, m"
+    )
     ct.add_argument(
         "--in-process",
         action="store_true",
