@@ -208,10 +208,12 @@ def check_value(spec: ParamSpec, key: str, value: Any, where: str, strict: bool 
         return ParameterError(f"{where}: {key}={_shown(raw, strict)}: must be {spec.describe()}")
 
     text = value.strip() if isinstance(value, str) else None
-    if value is None or (text is not None and not strict and text.lower() in ("none", "null")):
+    if value is None:
         if spec.optional:
             return None
         raise bad()
+    if spec.optional and text is not None and not strict and text.lower() in ("none", "null"):
+        return None  # the command line's spelling of None ("none" is also a robust choice)
     if spec.kind is str:
         if text is None or text not in (spec.choices or ()):
             raise bad()
