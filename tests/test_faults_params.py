@@ -466,3 +466,13 @@ def test_defaults_given_as_strings_give_the_same_estimates(name):
     a = make_estimator(name).run(rec)
     b = make_estimator(name, **as_text).run(rec)
     pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+def test_reprocess_help_lists_ranges_from_the_declarations(capsys):
+    with pytest.raises(SystemExit):
+        main(["reprocess", "--help"])
+    out = capsys.readouterr().out
+    for key in {key for _, key, _ in DECLARED}:
+        assert f"{key}=" in out, key
+    assert "q_walk=0.5 (> 0 rad/sqrt(s))" in out and "max_iter=100 (int >= 1)" in out
+    assert "gate_probability=0.9999 (in (0, 1))" in out and "torsion_deg=1 (>= 0 deg)" in out
