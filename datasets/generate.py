@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             problems += differences(name, scenario, folder)
         else:
             meta, frames = simulate(scenario)
-            write_recording(folder, meta, frames)
+            write_recording(folder, meta, frames, force=True)  # regenerates in place
             print(f"wrote {folder} ({len(frames)} frames)")
     for msg in problems:
         print(msg, file=sys.stderr)

@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     for label, sc in scenarios.items():
         rec = simulate_recording(sc)
-        write_recording(args.out / label, rec.meta, rec.frames)
+        write_recording(args.out / label, rec.meta, rec.frames, force=True)  # a re-run
         ests = {r["estimator"]: r["estimates"] for r in results if r["recording"] == label}
         for name, df in ests.items():
             df.to_csv(args.out / f"{label}.{name}.csv", index=False)

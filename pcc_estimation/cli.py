@@ -20,9 +20,10 @@ import pandas as pd
 
 from . import __version__
 from .calibration import CALIBRATION_METHODS
+from .errors import PccError
 from .estimators import ESTIMATORS, make_estimator
 from .kinematics import matrix_to_quat_wxyz
-from .recording import Recording, RecordingError, read_recording
+from .recording import RECORDING_FILES, Recording, RecordingError, read_recording
 
 __all__ = ["main", "build_parser"]
 
@@ -42,7 +43,7 @@ COMPARE_COLUMNS = [
 ]
 
 
-class CliError(Exception):
+class CliError(PccError):
     """A user-facing error: printed as one line, exit status 2."""
 
 
@@ -87,6 +88,18 @@ def _load(path: str, skip_bad: bool) -> Recording:
     return rec
 
 
+#: The files pcc live and pcc control stream into a recording (started anew with --force).
+STREAMED_FILES = ("frames.csv", "estimates.csv")
+
+
+def _check_output(args: argparse.Namespace, target: str | Path, **kw: Any) -> Path:
+    """The one output check of every writing verb (:func:`~pcc_estimation.output.check_output`
+    with the command's ``--force``), before any work is done."""
+    from .output import check_output
+
+    return check_output(target, force=args.force, **kw)
+
+
 def _builtin_recording() -> Recording:
     from .simulate import SCENARIOS, simulate_recording
 
@@ -116,8 +129,9 @@ def _estimator_help() -> str:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .simulate import scenario_from_args, write_simulation
 
+    _check_output(args, args.out, writes=RECORDING_FILES)
     scenario = scenario_from_args(args)
-    path = write_simulation(scenario, args.out)
+    path = write_simulation(scenario, args.out, force=args.force)
     rec = read_recording(path)
     print(
         f"wrote {path} ({len(rec)} frames, {rec.n} segments, {rec.t[-1] - rec.t[0]:.1f} s "
@@ -128,7 +142,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_reprocess(args: argparse.Namespace) -> int:
     from .calibration import calibrate
+    from .output import atomic_to_csv, recording_inputs
 
+    out = _check_output(args, args.out, kind="file", inputs=recording_inputs(args.recording))
     rec = _load(args.recording, args.skip_bad)
     est = _estimator(args.estimator, _parse_kv(args.param), rec)
     cal = calibrate(rec, use_mocap_base=args.mocap_base, method=args.calibration)
@@ -139,9 +155,7 @@ def cmd_reprocess(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     df = est.run(rec, cal, progress=progress)
     dt = time.perf_counter() - t0
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    df.to_csv(out, index=False)
+    atomic_to_csv(df, out, index=False)
     _report_diagnostics(df, rec)
     print(
         f"wrote {out}: {args.estimator} on {len(rec)} frames in {dt:.3f} s "
@@ -176,7 +190,15 @@ def _report_diagnostics(df: pd.DataFrame, rec: Recording) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from . import evaluation as ev
+    from .output import recording_inputs
 
+    if args.figures:
+        _check_output(
+            args,
+            args.figures,
+            writes=ev.EVALUATE_FIGURES,
+            inputs=[*recording_inputs(args.recording), args.estimates],
+        )
     rec = _load(args.recording, args.skip_bad)
     try:
         est = pd.read_csv(args.estimates)
@@ -190,10 +212,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         fig_dir = Path(args.figures)
         fig_dir.mkdir(parents=True, exist_ok=True)
         name = Path(args.estimates).stem
+        tip, q, drift = (fig_dir / f for f in ev.EVALUATE_FIGURES)
         paths = [
-            ev.plot_tip_error({name: errors}, fig_dir / "tip_error.png"),
-            ev.plot_q(rec, {name: est}, fig_dir / "q.png"),
-            ev.plot_drift(rec, {name: est}, fig_dir / "drift.png"),
+            ev.plot_tip_error({name: errors}, tip),
+            ev.plot_q(rec, {name: est}, q),
+            ev.plot_drift(rec, {name: est}, drift),
         ]
         print("figures: " + ", ".join(str(p) for p in paths))
     return 0
@@ -201,19 +224,27 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from . import evaluation as ev
+    from .output import atomic_to_csv, recording_inputs
     from .recording import write_recording
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     names = args.estimators.split(",") if args.estimators else list(ESTIMATORS)
     for n in names:
         if n not in ESTIMATORS:
             raise CliError(f"unknown estimator {n!r} (choose from {', '.join(ESTIMATORS)})")
+    labels = _unique_labels(args.recordings) if args.recordings else [DEFAULT_SCENARIO]
+    out = _check_output(
+        args,
+        args.out,
+        writes=[f"{label}.{n}.csv" for label in labels for n in names] + ["summary.csv"],
+        inputs=[p for r in args.recordings for p in recording_inputs(r)],
+    )
+    out.mkdir(parents=True, exist_ok=True)
     if args.recordings:
-        recs = [(Path(p).name, _load(p, args.skip_bad)) for p in args.recordings]
+        pairs = zip(labels, args.recordings, strict=True)
+        recs = [(label, _load(path, args.skip_bad)) for label, path in pairs]
     else:
         rec = _builtin_recording()
-        builtin = write_recording(out / DEFAULT_SCENARIO, rec.meta, rec.frames)
+        builtin = write_recording(out / DEFAULT_SCENARIO, rec.meta, rec.frames, force=args.force)
         print(f"built-in recording: simulated scenario {DEFAULT_SCENARIO!r}, written to {builtin}")
         recs = [(DEFAULT_SCENARIO, rec)]
     rows = []
@@ -234,10 +265,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
         for name in names:
             df, seconds = next(runs)
             ests[name] = df
-            df.to_csv(out / f"{label}.{name}.csv", index=False)
+            atomic_to_csv(df, out / f"{label}.{name}.csv", index=False)
             try:
                 errs[name] = ev.frame_errors(rec, df)
-            except ValueError:
+            except RecordingError:  # no truth in this recording: no error figures
                 errs = {}
             rows.append(
                 {"recording": label, "estimator": name, "rec": rec, "est": df, "seconds": seconds}
@@ -251,9 +282,31 @@ def cmd_compare(args: argparse.Namespace) -> int:
     table = ev.evaluation_table(rows)
     shown = [c for c in COMPARE_COLUMNS if c in table.columns]
     print(ev.format_table(table, columns=shown))
-    table.to_csv(out / "summary.csv", index=False)
+    atomic_to_csv(table, out / "summary.csv", index=False)
     print(f"estimates, summary.csv and figures in {out.resolve()}")
     return 0
+
+
+def _unique_labels(paths: list[str]) -> list[str]:
+    """Output labels of the recordings of ``pcc compare``: each folder's name, lengthened by its
+    parents' names (``a-rec``, ``b-rec``) where names repeat, numbered where paths repeat."""
+    parts = [Path(p).resolve().parts[1:] or ("root",) for p in paths]
+    depth = [1] * len(paths)
+    while True:
+        labels = ["-".join(pp[-d:]) for pp, d in zip(parts, depth, strict=True)]
+        grow = [
+            i for i, lb in enumerate(labels) if labels.count(lb) > 1 and depth[i] < len(parts[i])
+        ]
+        if not grow:
+            break
+        for i in grow:
+            depth[i] += 1
+    seen: dict[str, int] = {}
+    out = []
+    for lb in labels:
+        seen[lb] = seen.get(lb, 0) + 1
+        out.append(lb if seen[lb] == 1 else f"{lb}-{seen[lb]}")
+    return out
 
 
 def _compare_task(
@@ -303,7 +356,14 @@ def _describe_mounting(cal) -> list[str]:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from .calibration import calibrate, with_mountings
     from .kinematics import log_so3
+    from .output import atomic_write_text, recording_inputs
 
+    out = None
+    if args.write_meta:
+        out = Path(args.write_meta)
+        if out.suffix != ".json":  # a folder (a recording's, or one to hold meta.json)
+            out = out / "meta.json"
+        _check_output(args, out, kind="file", inputs=recording_inputs(args.recording))
     rec = _load(args.recording, args.skip_bad)
     cal = calibrate(rec, use_mocap_base=args.mocap_base, method=args.calibration)
     until = rec.meta.calibration.straight_until
@@ -323,15 +383,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             for c, o, sp in zip(cols, cal.tendons.offset, cal.tendons.spread, strict=True)
         )
         print(f"  tendon zeros (straight-window reading minus declared length): {zeros}")
-    if args.write_meta:
-        out = Path(args.write_meta)
-        if out.suffix != ".json":  # a folder (a recording's, or one to hold meta.json)
-            out = out / "meta.json"
-        source_meta = (Path(args.recording) / "meta.json").resolve()
-        if out.resolve() == source_meta:
-            raise CliError(
-                f"--write-meta {out}: refusing to overwrite the recording's own meta.json"
-            )
+    if out is not None:
         meta = rec.meta
         if cal.mounting is not None:
             m = cal.mounting
@@ -356,8 +408,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                 calibration=replace(spec, bends=(), mocap_until=None),
                 extra={**meta.extra, "mounting_calibration": record},
             )
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(meta.to_dict(), indent=2) + "\n")
+        atomic_write_text(out, json.dumps(meta.to_dict(), indent=2) + "\n")
         print(f"wrote {out} (meta.json with the calibrated mountings)")
     return 0
 
@@ -366,6 +417,14 @@ def cmd_live(args: argparse.Namespace) -> int:
     from .drivers.imu import ImuStream
     from .live import run_live
 
+    if args.record:  # before any device starts
+        _check_output(
+            args,
+            args.record,
+            writes=(*RECORDING_FILES, *STREAMED_FILES),
+            inputs=[args.meta] if args.meta else [],
+            fresh=STREAMED_FILES,
+        )
     est = _estimator(args.estimator, _parse_kv(args.param))
     report = None if args.quiet else print
     motors = bus = board = view = None
@@ -471,8 +530,15 @@ def cmd_live(args: argparse.Namespace) -> int:
 
 def cmd_import_mocap(args: argparse.Namespace) -> int:
     from .mocap import estimate_time_offset, mocap_columns, read_motive_csv
+    from .output import recording_inputs
     from .recording import write_recording
 
+    _check_output(
+        args,
+        args.out,
+        writes=RECORDING_FILES,
+        inputs=[*recording_inputs(args.recording), args.csv],
+    )
     rec = _load(args.recording, args.skip_bad)
     bodies = read_motive_csv(args.csv, up_axis=args.up)
     names = dict(kv.split("=", 1) for kv in _kv_list(args.map, "--map BODY=NAME"))
@@ -486,7 +552,7 @@ def cmd_import_mocap(args: argparse.Namespace) -> int:
     cols = mocap_columns(rec, bodies, names, offset)
     frames = rec.frames.drop(columns=[c for c in cols.columns if c in rec.frames.columns])
     frames = pd.concat([frames.reset_index(drop=True), cols], axis=1)
-    out = write_recording(args.out, rec.meta, frames)
+    out = write_recording(args.out, rec.meta, frames, force=args.force)
     occluded = {b: int(cols[f"mc_{b}_x"].isna().sum()) for b in names}
     print(f"wrote {out} with mc_ columns for {', '.join(names)} (blank frames: {occluded})")
     return 0
@@ -506,6 +572,9 @@ def cmd_import_rosbag(args: argparse.Namespace) -> int:
         return 0
     if not args.out:
         raise CliError("--out DIR is needed (or --list to see the bag's topics)")
+    inputs = [*args.bag, *([args.geometry] if args.geometry else [])]
+    inputs += [kv.partition("=")[2] for kv in args.msg_def or []]
+    _check_output(args, args.out, writes=RECORDING_FILES, inputs=inputs)
     geometry = rb.load_geometry(args.geometry) if args.geometry else {}
     source = args.geometry or "command line"
     section = rb.geometry_streams(geometry, source)
@@ -540,6 +609,7 @@ def cmd_import_rosbag(args: argparse.Namespace) -> int:
         ignore_unmapped=args.ignore_unmapped,
         max_gap=None if args.max_gap <= 0 else args.max_gap,
         msg_defs=msg_defs,
+        force=args.force,
     )
     for note in res.notes:
         print(f"pcc: note: {note}", file=sys.stderr)
@@ -598,6 +668,12 @@ def cmd_control(args: argparse.Namespace) -> int:
         raise CliError(
             "pcc control needs --sim, or --imu-port, --motor-port and --motor-ids for hardware"
         )
+    _check_output(
+        args,
+        args.record,
+        writes=(*RECORDING_FILES, *STREAMED_FILES, "truth.csv"),
+        fresh=STREAMED_FILES,
+    )
     vals = args.target
     n = args.segments
     per = 2 * n
@@ -636,7 +712,9 @@ def cmd_control(args: argparse.Namespace) -> int:
         )
         t, q_true, q_target = res.t, res.q_true, res.q_target
         meta = Meta(args.rate, robot, CalibrationSpec(straight_until=2.0), name="control-sim")
-        out = write_recording(args.record, meta, res.frames(), float_format="%.17g")
+        out = write_recording(
+            args.record, meta, res.frames(), float_format="%.17g", force=args.force
+        )
     else:
         t, q_true, q_target = _control_on_devices(args, robot, targets, plant, est, open_loop)
         out = Path(args.record)
@@ -741,7 +819,9 @@ def _control_on_devices(args, robot, targets, plant, est, open_loop):
     drift = np.array([x[2] for x in device_plant.truth])
     q_target = np.array([loop.target(tt) if tt > 2.0 else np.zeros((n, 2)) for tt in t])
     truth = {"t": t} | truth_columns(q_target, q_true, drift)
-    pd.DataFrame(truth).to_csv(Path(args.record) / "truth.csv", index=False)
+    from .output import atomic_to_csv
+
+    atomic_to_csv(pd.DataFrame(truth), Path(args.record) / "truth.csv", index=False)
     return t, q_true, q_target
 
 
@@ -777,6 +857,14 @@ def build_parser() -> argparse.ArgumentParser:
             "bends/mocap: that estimate",
         )
 
+    def add_force(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument(
+            "--force",
+            action="store_true",
+            help="replace an existing output (never an input of the command); without it, an "
+            "existing non-empty output folder or file is refused",
+        )
+
     def add_common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument(
             "--skip-bad",
@@ -796,6 +884,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--out", required=True, help="recording folder to write")
     add_scenario_arguments(s)
+    add_force(s)
     s.set_defaults(func=cmd_simulate)
 
     est_names = list(ESTIMATORS)
@@ -821,6 +910,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_calibration_method(r)
     add_common(r)
+    add_force(r)
     r.set_defaults(func=cmd_reprocess)
 
     e = sub.add_parser(
@@ -838,6 +928,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--figures", metavar="DIR", help="also write figures (PNG) into DIR")
     add_common(e)
+    add_force(e)
     e.set_defaults(func=cmd_evaluate)
 
     c = sub.add_parser(
@@ -861,6 +952,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--scheduler", metavar="ADDRESS", help="... or on this Dask scheduler")
     add_common(c)
+    add_force(c)
     c.set_defaults(func=cmd_compare)
 
     k = sub.add_parser(
@@ -885,6 +977,7 @@ def build_parser() -> argparse.ArgumentParser:
         "or for other recordings of the same arm.",
     )
     add_common(k)
+    add_force(k)
     k.set_defaults(func=cmd_calibrate)
 
     lv = sub.add_parser(
@@ -929,6 +1022,7 @@ def build_parser() -> argparse.ArgumentParser:
     lv.add_argument("--param", action="append", metavar="KEY=VALUE", help="estimator parameter")
     lv.add_argument("--record", metavar="DIR", help="record frames and estimates into DIR")
     lv.add_argument("--quiet", action="store_true", help="no status lines")
+    add_force(lv)
     lv.set_defaults(func=cmd_live)
 
     im = sub.add_parser(
@@ -951,6 +1045,7 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--up", choices=["y", "z"], default="y", help="Motive's up axis")
     im.add_argument("--out", required=True, help="recording folder to write")
     add_common(im)
+    add_force(im)
     im.set_defaults(func=cmd_import_mocap)
 
     ip = sub.add_parser(
@@ -1055,6 +1150,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="TYPE=FILE.msg",
         help="definition of a custom message type the bag does not carry (ROS 2 before Iron)",
     )
+    add_force(rb)
     rb.set_defaults(func=cmd_import_rosbag)
 
     ct = sub.add_parser(
@@ -1099,6 +1195,7 @@ def build_parser() -> argparse.ArgumentParser:
         "real time through the emulated IMU board and motors",
     )
     ct.add_argument("--record", required=True, metavar="DIR", help="recording folder to write")
+    add_force(ct)
     ct.set_defaults(func=cmd_control)
 
     b = sub.add_parser(
@@ -1117,7 +1214,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (CliError, RecordingError, ValueError, OSError, RuntimeError) as e:
+    except (PccError, OSError) as e:  # user-facing faults; anything else is a bug: traceback
         if args.debug:
             raise
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__

@@ -45,10 +45,14 @@ from numpy.typing import NDArray
 
 from .estimators.base import estimate_columns
 from .kinematics import backbone_points, forward_kinematics, quat_wxyz_to_matrix
-from .recording import Recording
+from .output import atomic_write
+from .recording import Recording, RecordingError
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
+
+#: The figures ``pcc evaluate --figures DIR`` writes into DIR.
+EVALUATE_FIGURES = ("tip_error.png", "q.png", "drift.png")
 
 __all__ = [
     "EvaluationRun",
@@ -157,7 +161,7 @@ def check_estimates(est: pd.DataFrame, rec: Recording, source: str = "estimates"
 
     Raises
     ------
-    ValueError
+    RecordingError
         One line naming ``source`` and the first problem: a missing or non-numeric column, a
         column for more segments than the recording has, a different number of rows, or the first
         (1-based) row whose ``t`` differs from the recording's by more than 1 us (NaN equals NaN:
@@ -167,24 +171,24 @@ def check_estimates(est: pd.DataFrame, rec: Recording, source: str = "estimates"
     missing = [c for c in required_columns(n) if c not in est.columns]
     if missing:
         more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
-        raise ValueError(f"{source}: missing column {missing[0]}{more}")
+        raise RecordingError(f"{source}: missing column {missing[0]}{more}")
     extra = f"seg{n + 1}_dx"
     if extra in est.columns:
-        raise ValueError(
+        raise RecordingError(
             f"{source}: has column {extra} but recording {_rec_name(rec)} has {n} segments"
         )
     for c in required_columns(n) + [f"seg{i}_length" for i in range(1, n + 1)]:
         if c in est.columns and not pd.api.types.is_numeric_dtype(est[c]):
-            raise ValueError(f"{source}: column {c} is not numeric")
+            raise RecordingError(f"{source}: column {c} is not numeric")
     if len(est) != len(rec):
-        raise ValueError(
+        raise RecordingError(
             f"{source}: {len(est)} rows but recording {_rec_name(rec)} has {len(rec)} frames"
         )
     t_est = est["t"].to_numpy(float)
     same = np.isclose(t_est, rec.t, rtol=0.0, atol=_T_ATOL) | (np.isnan(t_est) & np.isnan(rec.t))
     if not same.all():
         r = int(np.flatnonzero(~same)[0])
-        raise ValueError(
+        raise RecordingError(
             f"{source}: row {r + 1}: t = {t_est[r]:.9g} but recording {_rec_name(rec)} has "
             f"t = {rec.t[r]:.9g}"
         )
@@ -264,12 +268,12 @@ def _truth(rec: Recording) -> _Truth:
         R_W_i[seen, i - 1] = R[seen]
         segments.append(i)
     if not segments:
-        raise ValueError(
+        raise RecordingError(
             f"recording {_rec_name(rec)} has no truth: no gt_ or mc_ columns "
             f"(gt_seg{{i}}_dx/dy or mc_seg{{i}}_x..qz)"
         )
     if segments[-1] != n:
-        raise ValueError(
+        raise RecordingError(
             f"recording {_rec_name(rec)}: motion capture has no mc_seg{n} (tip) body, "
             "so there is no tip truth"
         )
@@ -348,7 +352,7 @@ def frame_errors(rec: Recording, est: pd.DataFrame) -> pd.DataFrame:
 
     Raises
     ------
-    ValueError
+    RecordingError
         If the estimates do not match the recording, or the recording has no truth.
     """
     check_estimates(est, rec)
@@ -614,9 +618,7 @@ def _new_figure(figsize: tuple[float, float]) -> Figure:
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, format="png")
+    path = atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
     fig.clear()
     return path
 

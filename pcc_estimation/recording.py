@@ -20,10 +20,12 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from .errors import PccError
 from .kinematics import quat_wxyz_to_matrix
 
 __all__ = [
     "FORMAT",
+    "RECORDING_FILES",
     "RecordingError",
     "TendonSpec",
     "SegmentSpec",
@@ -39,6 +41,8 @@ __all__ = [
 ]
 
 FORMAT = "pcc-recording/1"
+#: The files of a recording folder (what a writer replaces).
+RECORDING_FILES = ("meta.json", "frames.csv")
 # Rate check: the median frame interval may differ from 1/rate_hz by this fraction before the
 # meta.json is called inconsistent with the CSV (live recordings jitter; a wrong rate is 2x off).
 _RATE_TOLERANCE = 0.25
@@ -50,8 +54,11 @@ _EXACT_FLOATS = {"float_precision": "round_trip"} if int(pd.__version__.split(".
 _MIN_QUAT_NORM = 1e-6
 
 
-class RecordingError(ValueError):
-    """Bad input in a recording; ``str()`` is one line naming file, row and column."""
+class RecordingError(PccError, ValueError):
+    """Bad input in a recording; ``str()`` is one line naming file, row and column.
+
+    Also a ``ValueError``, as it was before :class:`~pcc_estimation.errors.PccError` existed.
+    """
 
 
 def imu_columns(i: int) -> list[str]:
@@ -606,27 +613,45 @@ def read_recording(path: str | Path, *, skip_bad: bool = False) -> Recording:
 
 
 def write_recording(
-    path: str | Path, meta: Meta, frames: pd.DataFrame, float_format: str = "%.12g"
+    path: str | Path,
+    meta: Meta,
+    frames: pd.DataFrame,
+    float_format: str = "%.12g",
+    *,
+    force: bool = False,
 ) -> Path:
     """Write ``meta.json`` and ``frames.csv`` into folder ``path`` (created if needed).
 
     Parameters
     ----------
     path : str or Path
-        Recording folder.
+        Recording folder; an existing non-empty one is refused unless ``force``
+        (:func:`~pcc_estimation.output.check_output`).
     meta : Meta
     frames : pandas.DataFrame
         Columns as in ``frames.csv``; ``t`` first is conventional.
     float_format : str
         printf format for floats (12 significant digits keep quaternions exact to ~1e-12).
+    force : bool
+        Replace the files of an existing recording there.
 
     Returns
     -------
     Path
         The folder.
+
+    Raises
+    ------
+    OutputError
+        ``path`` exists and is not empty, and ``force`` is not given.
+
+    Both files are written atomically (:func:`~pcc_estimation.output.atomic_path`): after a
+    failure each holds its old content or the new one, whole.
     """
-    path = Path(path)
+    from .output import atomic_to_csv, atomic_write_text, check_output
+
+    path = check_output(path, force=force, writes=RECORDING_FILES)
     path.mkdir(parents=True, exist_ok=True)
-    (path / "meta.json").write_text(json.dumps(meta.to_dict(), indent=2) + "\n")
-    frames.to_csv(path / "frames.csv", index=False, float_format=float_format)
+    atomic_write_text(path / "meta.json", json.dumps(meta.to_dict(), indent=2) + "\n")
+    atomic_to_csv(frames, path / "frames.csv", index=False, float_format=float_format)
     return path

@@ -47,7 +47,16 @@ from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from .mocap import resample_track
-from .recording import FORMAT, Meta, Recording, RecordingError, imu_columns, write_recording
+from .output import check_output
+from .recording import (
+    FORMAT,
+    RECORDING_FILES,
+    Meta,
+    Recording,
+    RecordingError,
+    imu_columns,
+    write_recording,
+)
 
 __all__ = [
     "RosbagError",
@@ -1042,6 +1051,7 @@ def import_rosbag(
     ignore_unmapped: bool = False,
     max_gap: float | None = None,
     msg_defs: Mapping[str, str] | None = None,
+    force: bool = False,
 ) -> ImportResult:
     """Read streams from ROS bag(s), resample them at ``meta.rate_hz`` and write a recording.
 
@@ -1050,12 +1060,15 @@ def import_rosbag(
     bags, specs, stamp, skip_bad, ignore_unmapped, msg_defs
         As for :func:`read_tracks`; ``specs`` has one IMU per segment of ``meta``.
     out_dir : path
-        Recording folder to write (``meta.json``, ``frames.csv``).
+        Recording folder to write (``meta.json``, ``frames.csv``); an existing non-empty one is
+        refused unless ``force``, and it may not be one of the bags.
     meta : Meta
         Geometry, rate and calibration windows (:func:`build_meta`); ``extra["source"]`` is set
         to the bag(s), ``t0_ros`` (s) and ``t0_ros_ns``, the stamp source and the streams.
     max_gap : float, optional
         See :func:`resample_tracks`.
+    force : bool
+        Replace the files of an existing recording in ``out_dir``.
 
     Returns
     -------
@@ -1063,6 +1076,7 @@ def import_rosbag(
         The recording loads with :func:`~pcc_estimation.recording.read_recording` (with
         ``skip_bad=True`` if some IMU frames are blank).
     """
+    check_output(out_dir, force=force, writes=RECORDING_FILES, inputs=bags)  # before reading
     imus = [s for s in specs if s.kind == "imu"]
     if len(imus) != meta.robot.n:
         raise RosbagError(f"{len(imus)} IMU stream(s) for {meta.robot.n} segment(s)")
@@ -1116,5 +1130,5 @@ def import_rosbag(
     )
     # Validate before writing, so a bad import leaves no folder behind.
     Recording.from_frames(meta, frames, skip_bad=True, source=str(Path(out_dir) / "frames.csv"))
-    path = write_recording(out_dir, meta, frames)
+    path = write_recording(out_dir, meta, frames, force=force)
     return ImportResult(path, meta, frames, t0_ns, tracks, notes, blank)

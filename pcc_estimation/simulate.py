@@ -893,14 +893,17 @@ def simulate_recording(scenario: Scenario) -> Recording:
     return Recording.from_frames(meta, frames, source=f"<simulated {scenario.name}>")
 
 
-def write_simulation(scenario: Scenario, out_dir: str | Path) -> Path:
+def write_simulation(scenario: Scenario, out_dir: str | Path, *, force: bool = False) -> Path:
     """Simulate and write the recording folder (``meta.json`` and ``frames.csv``).
 
     Parameters
     ----------
     scenario : Scenario
     out_dir : str or Path
-        Recording folder, created if needed.
+        Recording folder, created if needed; an existing non-empty one is refused unless
+        ``force`` (:func:`~pcc_estimation.recording.write_recording`).
+    force : bool
+        Replace the files of an existing recording there.
 
     Returns
     -------
@@ -909,7 +912,7 @@ def write_simulation(scenario: Scenario, out_dir: str | Path) -> Path:
     """
     meta, frames = simulate(scenario)
     Recording.from_frames(meta, frames, source=f"<simulated {scenario.name}>")  # validate first
-    return write_recording(out_dir, meta, frames)
+    return write_recording(out_dir, meta, frames, force=force)
 
 
 # --------------------------------------------------------------------------------------------

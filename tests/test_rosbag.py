@@ -537,6 +537,18 @@ def test_cli_import_then_reprocess(tmp_path, rng, capsys):
     listing = capsys.readouterr().out
     assert "/imus  pcc_msgs/msg/ImuSample  125 messages" in listing
 
+    # the recording written above is never overwritten ...
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"pcc: error: {out}: exists and is not empty; choose a new folder or pass --force"
+    ]
+    # ... unless asked to
+    assert main([*argv, "--force"]) == 0
+    capsys.readouterr()
+
+    argv[argv.index("--out") + 1] = str(tmp_path / "rec2")
     assert main([*argv, "--imu", "/nope", "--imu", "/imus@sensor_id=5,3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("pcc: error: IMU 1 (/nope): no topic /nope")
+    assert not (tmp_path / "rec2").exists()  # a failed import leaves no folder

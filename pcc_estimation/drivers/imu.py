@@ -14,12 +14,13 @@ from typing import Any
 
 import serial
 
+from ..errors import PccError
 from .imu_protocol import FrameDecoder, ImuFrame
 
 __all__ = ["DeviceError", "DeviceStalled", "DeviceDisconnected", "ImuStream"]
 
 
-class DeviceError(RuntimeError):
+class DeviceError(PccError, RuntimeError):
     """A device problem; ``str()`` is one line naming the port."""
 
 

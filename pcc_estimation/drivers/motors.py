@@ -24,6 +24,7 @@ from dynamixel_sdk import (
 )
 from numpy.typing import NDArray
 
+from ..errors import PccError
 from .dynamixel_bus import XM430
 
 __all__ = ["MotorError", "TendonMotors"]
@@ -32,7 +33,7 @@ TICKS_PER_TURN = 4096
 EXTENDED_POSITION = 4
 
 
-class MotorError(RuntimeError):
+class MotorError(PccError, RuntimeError):
     """A motor problem; ``str()`` is one line naming the motor and the port."""
 
 
