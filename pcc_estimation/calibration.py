@@ -440,7 +440,7 @@ def estimate_twist_from_bends(
     """
     spec = recording.meta.calibration
     if not spec.bends:
-        raise RecordingError(f"{recording.source}: meta.json declares no calibration.bends")
+        raise RecordingError(f"{recording.meta_source}: declares no calibration.bends")
     base = calibrate(recording, method="straight") if base is None else base
     n = base.n
     t = recording.t
@@ -567,7 +567,7 @@ def estimate_mounting_from_mocap(
     """
     until = recording.meta.calibration.mocap_until
     if until is None:
-        raise RecordingError(f"{recording.source}: meta.json declares no calibration.mocap_until")
+        raise RecordingError(f"{recording.meta_source}: declares no calibration.mocap_until")
     base = calibrate(recording, method="straight") if base is None else base
     n = base.n
     use = recording.valid & (recording.t <= until)

@@ -5,6 +5,11 @@ A recording is a folder with ``meta.json`` (geometry, rate, calibration windows)
 in the input raises :class:`RecordingError` with one line naming the file, the row and the column,
 unless ``skip_bad=True``, in which case bad rows are kept in place (so outputs stay aligned with the
 input), marked invalid, counted and described in :attr:`Recording.bad_rows`.
+
+Only the columns the project reads (:func:`read_column`: ``t``, the IMU, motion-capture, truth,
+target and tendon columns of the format) must hold numbers; every other column is carried
+through untouched, text included. A number the project reads must also be plausible: finite and
+below :data:`ABSURD` in magnitude for its kind (``1e308`` is bad input, not a value to square).
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -38,6 +44,9 @@ __all__ = [
     "read_recording",
     "write_recording",
     "imu_columns",
+    "read_column",
+    "absurd",
+    "ABSURD",
 ]
 
 FORMAT = "pcc-recording/1"
@@ -52,6 +61,14 @@ _RATE_TOLERANCE = 0.25
 _EXACT_FLOATS = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
 # Quaternions shorter than this are "zero" (no orientation); readers normalise all others.
 _MIN_QUAT_NORM = 1e-6
+#: Largest plausible magnitude of a number the project reads, by kind: ``"time"`` (s: a clock
+#: in seconds since 1970 is 1.8e9) and ``"value"`` (everything else: quaternion components, m,
+#: rad, rad/s, m/s^2, uT, Hz; squares stay far from overflow). Beyond it a value is bad input.
+ABSURD = {"time": 1e10, "value": 1e6}
+# The frames.csv columns the project reads (recording-format.md's table); others pass through.
+_READ_COLUMNS = re.compile(
+    r"^(t|imu\d+_[qgam][wxyz]|mc_\w+_(?:[xyz]|q[wxyz])|gt_\w+|target_\w+|tendon\d+_length)$"
+)
 
 
 class RecordingError(PccError, ValueError):
@@ -59,6 +76,21 @@ class RecordingError(PccError, ValueError):
 
     Also a ``ValueError``, as it was before :class:`~pcc_estimation.errors.PccError` existed.
     """
+
+
+def read_column(column: str, meta: Meta | None = None) -> bool:
+    """True if the project reads ``column`` of ``frames.csv`` (it must then hold numbers)."""
+    if _READ_COLUMNS.match(column):
+        return True
+    return meta is not None and any(
+        t.column == column for seg in meta.robot.segments for t in seg.tendons
+    )
+
+
+def absurd(values: NDArray[np.float64], kind: str = "value") -> NDArray[np.bool_]:
+    """Where finite ``values`` are beyond :data:`ABSURD` for ``kind`` (``"time"``, ``"value"``)."""
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(values) & (np.abs(values) >= ABSURD[kind])
 
 
 def imu_columns(i: int) -> list[str]:
@@ -204,12 +236,33 @@ def _err(source: str, msg: str) -> RecordingError:
     return RecordingError(f"{source}: {msg}")
 
 
-def _number(x: Any, source: str, key: str, positive: bool = False) -> float:
-    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
-        raise _err(source, f"{key} must be a finite number, got {x!r}")
+def _show(x: Any) -> str:
+    """``repr`` of a JSON value for a message, cut to one short line."""
+    text = repr(x)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _number(x: Any, source: str, key: str, positive: bool = False, kind: str = "value") -> float:
+    try:
+        ok = not isinstance(x, bool) and isinstance(x, int | float) and math.isfinite(x)
+    except OverflowError:  # an integer too large for a float
+        ok = False
+    if not ok:
+        raise _err(source, f"{key} must be a finite number, got {_show(x)}")
+    if abs(x) >= ABSURD[kind]:
+        raise _err(source, f"{key} = {x:g} is absurd (|{key}| must be below {ABSURD[kind]:g})")
     if positive and x <= 0:
         raise _err(source, f"{key} must be positive, got {x!r}")
     return float(x)
+
+
+def _list(x: Any, source: str, key: str) -> list[Any]:
+    """An optional list (absent or null: empty)."""
+    if x is None:
+        return []
+    if not isinstance(x, list):
+        raise _err(source, f"{key} must be a list, got {_show(x)}")
+    return x
 
 
 def _quat(x: Any, source: str, key: str) -> tuple[float, float, float, float]:
@@ -227,7 +280,10 @@ def _parse_meta(d: Any, source: str) -> Meta:
         raise _err(source, "top level must be a JSON object")
     fmt = d.get("format")
     if fmt != FORMAT:
-        raise _err(source, f"format must be {FORMAT!r}, got {fmt!r}")
+        raise _err(source, f"format must be {FORMAT!r}, got {_show(fmt)}")
+    name = d.get("name", "")
+    if not isinstance(name, str):
+        raise _err(source, f"name must be a string, got {_show(name)}")
     known = {"format", "name", "rate_hz", "robot", "calibration", "units"}
     if "rate_hz" not in d:
         raise _err(source, "missing key rate_hz")
@@ -249,10 +305,11 @@ def _parse_meta(d: Any, source: str) -> Meta:
             raise _err(source, f"{key}.imu_s must be in (0, 1], got {imu_s}")
         mount = _quat(s.get("imu_mount_wxyz", [1, 0, 0, 0]), source, f"{key}.imu_mount_wxyz")
         tendons = []
-        for j, t in enumerate(s.get("tendons") or []):
+        for j, t in enumerate(_list(s.get("tendons"), source, f"{key}.tendons")):
             tkey = f"{key}.tendons[{j}]"
             if not isinstance(t, dict) or not isinstance(t.get("column"), str):
                 raise _err(source, f"{tkey} must be an object with a column name")
+            _unsupported_routing(t, i, source, tkey)
             tendons.append(
                 TendonSpec(
                     column=t["column"],
@@ -267,14 +324,14 @@ def _parse_meta(d: Any, source: str) -> Meta:
     cal = d.get("calibration")
     if not isinstance(cal, dict) or "straight_until" not in cal:
         raise _err(source, "missing calibration.straight_until")
-    straight = _number(cal["straight_until"], source, "calibration.straight_until")
+    straight = _number(cal["straight_until"], source, "calibration.straight_until", kind="time")
     bends = []
-    for j, b in enumerate(cal.get("bends") or []):
+    for j, b in enumerate(_list(cal.get("bends"), source, "calibration.bends")):
         bkey = f"calibration.bends[{j}]"
         if not isinstance(b, dict):
             raise _err(source, f"{bkey} must be an object")
-        start = _number(b.get("from"), source, f"{bkey}.from")
-        end = _number(b.get("to"), source, f"{bkey}.to")
+        start = _number(b.get("from"), source, f"{bkey}.from", kind="time")
+        end = _number(b.get("to"), source, f"{bkey}.to", kind="time")
         if end <= start:
             raise _err(source, f"{bkey}: 'to' ({end}) must be after 'from' ({start})")
         bends.append(
@@ -282,16 +339,35 @@ def _parse_meta(d: Any, source: str) -> Meta:
         )
     mocap_until = cal.get("mocap_until")
     if mocap_until is not None:
-        mocap_until = _number(mocap_until, source, "calibration.mocap_until")
+        mocap_until = _number(mocap_until, source, "calibration.mocap_until", kind="time")
     units = d.get("units") or {"length": "m", "angle": "rad", "time": "s"}
+    if not isinstance(units, dict) or not all(isinstance(v, str) for v in units.values()):
+        raise _err(source, f"units must be an object of strings, got {_show(units)}")
     return Meta(
         rate_hz=rate,
         robot=RobotSpec(tuple(segs), base),
         calibration=CalibrationSpec(straight, tuple(bends), mocap_until),
-        name=str(d.get("name", "")),
+        name=name,
         units=dict(units),
         extra={k: v for k, v in d.items() if k not in known},
     )
+
+
+def _unsupported_routing(t: dict[str, Any], segment: int, source: str, key: str) -> None:
+    """``from_segment`` and ``gain`` (recording-format.md) are read but only their defaults are
+    modelled: anything else would silently give wrong lengths, so it is refused."""
+    if "from_segment" in t:
+        a = t["from_segment"]
+        if isinstance(a, bool) or not isinstance(a, int) or not 1 <= a <= segment:
+            raise _err(source, f"{key}.from_segment must be an integer in 1..{segment}, got {a!r}")
+        if a != segment:
+            raise _err(
+                source,
+                f"{key}.from_segment = {a}: tendons routed over several segments are not "
+                "supported by this version",
+            )
+    if "gain" in t and _number(t["gain"], source, f"{key}.gain") != 1.0:
+        raise _err(source, f"{key}.gain = {t['gain']!r}: only gain 1 is supported by this version")
 
 
 def read_meta(path: str | Path) -> Meta:
@@ -302,11 +378,21 @@ def read_meta(path: str | Path) -> Meta:
     if not path.exists():
         raise RecordingError(f"{path}: no such file")
     try:
-        d = json.loads(path.read_text())
+        d = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise RecordingError(f"{path}: not UTF-8 text ({_decode_problem(e)})") from None
     except json.JSONDecodeError as e:
         where = f"line {e.lineno}, column {e.colno}"
         raise RecordingError(f"{path}: not valid JSON ({where}: {e.msg})") from None
+    except RecursionError:
+        raise RecordingError(f"{path}: not valid JSON (nested too deeply)") from None
     return _parse_meta(d, str(path))
+
+
+def _decode_problem(e: UnicodeDecodeError) -> str:
+    bad = e.object[e.start : e.start + 1].hex()
+    hint = " (UTF-16? save it as UTF-8)" if e.object[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
+    return f"byte 0x{bad} at offset {e.start}{hint}"
 
 
 # --------------------------------------------------------------------------------------------
@@ -345,6 +431,8 @@ class Recording:
         Why each invalid row was skipped (first problem per row).
     source : str
         Where it was read from (for messages).
+    meta_source : str
+        Where its meta.json was read from (for messages about what the meta declares).
     """
 
     meta: Meta
@@ -355,6 +443,7 @@ class Recording:
     bad_rows: tuple[BadRow, ...] = ()
     source: str = "<memory>"
     notes: tuple[str, ...] = ()  # things the reader fixed up and wants reported
+    meta_source: str = "meta.json"
 
     @property
     def n(self) -> int:
@@ -488,19 +577,27 @@ def _validate(meta: Meta, raw: pd.DataFrame, skip_bad: bool, source: str) -> Rec
                 if not skip_bad:
                     raise _err(source, str(bad[r]))
 
-    # Non-numeric cells, column by column, first error in row order wins.
+    # Cells of the columns the project reads: numbers, and plausible ones; first problem in row
+    # order wins. Other columns are carried through as they are.
     issues: list[tuple[int, str, str]] = []
     for c in columns:
-        col = frames[c]
-        if pd.api.types.is_numeric_dtype(col):
+        if not read_column(c, meta):
             continue
-        num = pd.to_numeric(col, errors="coerce")
-        txt = col.astype(str).str.strip()
-        blank = col.isna() | (txt == "")
-        wrong = np.flatnonzero((num.isna() & ~blank).to_numpy())
-        for r in wrong:
-            issues.append((int(r), c, f"not a number ({str(col.iloc[r])[:40]!r})"))
-        frames[c] = num
+        col = frames[c]
+        if not pd.api.types.is_numeric_dtype(col) or pd.api.types.is_bool_dtype(col):
+            num = pd.to_numeric(col, errors="coerce")
+            txt = col.astype(str).str.strip()
+            blank = col.isna() | (txt == "")
+            wrong = np.flatnonzero((num.isna() & ~blank).to_numpy())
+            for r in wrong:
+                issues.append((int(r), c, f"not a number ({str(col.iloc[r])[:40]!r})"))
+            frames[c] = col = num.astype(float)
+        kind = "time" if c == "t" else "value"
+        values = col.to_numpy(float)
+        for r in np.flatnonzero(absurd(values, kind)):
+            issues.append(
+                (int(r), c, f"absurd value {values[r]:g} (|x| must be below {ABSURD[kind]:g})")
+            )
     for r, c, reason in sorted(issues):
         mark(np.array([r]), c, lambda _r, reason=reason: reason)
 
@@ -509,7 +606,8 @@ def _validate(meta: Meta, raw: pd.DataFrame, skip_bad: bool, source: str) -> Rec
     quat = np.empty((len(frames), n, 4))
     for i in range(1, n + 1):
         cols = imu_columns(i)
-        qi = frames[cols].to_numpy(float)
+        qi = frames[cols].to_numpy(float, copy=True)
+        qi[absurd(qi)] = np.nan  # marked bad above; kept out of the arithmetic (no overflow)
         nonfinite = ~np.isfinite(qi).all(axis=1)
         for r in np.flatnonzero(nonfinite):
             col = cols[int(np.flatnonzero(~np.isfinite(qi[r]))[0])]
@@ -607,9 +705,11 @@ def read_recording(path: str | Path, *, skip_bad: bool = False) -> Recording:
         raise RecordingError(f"{csv}: malformed CSV ({str(e).strip().splitlines()[-1]})") from None
     except pd.errors.EmptyDataError:
         raise RecordingError(f"{csv}: empty file") from None
+    except UnicodeDecodeError as e:
+        raise RecordingError(f"{csv}: not UTF-8 text ({_decode_problem(e)})") from None
     raw.columns = [str(c).strip() for c in raw.columns]
     rec = _validate(meta, raw, skip_bad, str(csv))
-    return replace(rec, notes=notes) if notes else rec
+    return replace(rec, notes=notes, meta_source=str(path / "meta.json"))
 
 
 def write_recording(

@@ -33,7 +33,7 @@ import copy
 import json
 import math
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from operator import attrgetter
 from pathlib import Path
@@ -42,7 +42,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
-from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -655,10 +655,55 @@ def _open_reader(bags: Sequence[Path], msg_defs: Mapping[str, str] | None) -> tu
     try:
         reader = AnyReader(list(bags), default_typestore=fallback)
         reader.open()
-    except (AnyReaderError, OSError, KeyError, ValueError) as e:
-        where = str(bags[0]) if len(bags) == 1 else f"{bags[0]} (+{len(bags) - 1})"
-        raise RosbagError(f"{where}: cannot read as a ROS bag ({_one_line(e)})") from None
+    except Exception as e:  # rosbags' and its storage libraries' own types: see _read_messages
+        raise RosbagError(f"{_where(bags)}: cannot read as a ROS bag ({_one_line(e)})") from e
     return reader, fallback
+
+
+def _where(bags: Sequence[Path]) -> str:
+    return str(bags[0]) if len(bags) == 1 else f"{bags[0]} (+{len(bags) - 1})"
+
+
+def _bag_of(conn: Any, bags: Sequence[Path]) -> str:
+    """The bag (file or ROS 2 folder) a connection comes from, for messages."""
+    path = getattr(conn.owner, "path", None)
+    return str(path) if path is not None else _where(bags)
+
+
+def _read_messages(
+    reader: AnyReader, conns: Sequence[Any], bags: Sequence[Path]
+) -> Iterator[tuple[Any, int, bytes]]:
+    """``reader.messages(conns)``, every message of a damaged bag an error, never a silent end.
+
+    A damaged bag fails inside rosbags in many ways (its ReaderError, apsw.CorruptError from
+    sqlite, OverflowError, UnicodeDecodeError, AssertionError from a corrupt MCAP record...):
+    whatever rosbags raises while reading is the bag's fault and becomes one line naming it.
+    Corruption can also end a stream early without any error (an MCAP record whose length or
+    channel was hit is skipped): each connection's messages are counted against the count the
+    bag's own index or summary gives (``Connection.msgcount``).
+    """
+    read: dict[tuple[int, int], int] = {}
+    messages = reader.messages(connections=conns)
+    while True:
+        try:
+            item = next(messages)
+        except StopIteration:
+            break
+        except Exception as e:  # only rosbags' code runs in next(): see the docstring
+            raise RosbagError(
+                f"{_where(bags)}: damaged bag, reading stopped after {sum(read.values())} "
+                f"message(s) ({type(e).__name__}: {_one_line(e)})"
+            ) from e
+        key = (id(item[0].owner), item[0].id)
+        read[key] = read.get(key, 0) + 1
+        yield item
+    for conn in conns:
+        got = read.get((id(conn.owner), conn.id), 0)
+        if got != conn.msgcount:
+            raise RosbagError(
+                f"{_bag_of(conn, bags)}: damaged or truncated bag: topic {conn.topic} has "
+                f"{got} readable message(s) of the {conn.msgcount} its index lists"
+            )
 
 
 def _one_line(e: BaseException) -> str:
@@ -855,16 +900,16 @@ def read_tracks(
     try:
         plans, accs, notes = _plan(reader, fallback, specs, stamp)
         conns = [c for c in reader.connections if c.topic in plans]
-        for conn, recv_ns, raw in reader.messages(connections=conns):
+        for conn, recv_ns, raw in _read_messages(reader, conns, paths):
             plan = plans[conn.topic]
             plan.count += 1
             try:
                 msg = reader.deserialize(raw, conn.msgtype)
             except Exception as e:  # corrupt data: rosbags raises several types
                 raise RosbagError(
-                    f"{conn.topic} message {plan.count}: cannot decode {conn.msgtype} "
-                    f"({_one_line(e)})"
-                ) from None
+                    f"{_bag_of(conn, paths)}: {conn.topic} message {plan.count}: cannot decode "
+                    f"{conn.msgtype} ({_one_line(e)})"
+                ) from e
             header = plan.header(msg) if plan.header is not None else None
             if plan.use_header:
                 ns = int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
