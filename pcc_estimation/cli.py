@@ -529,7 +529,7 @@ def cmd_live(args: argparse.Namespace) -> int:
 
 
 def cmd_import_mocap(args: argparse.Namespace) -> int:
-    from .mocap import estimate_time_offset, mocap_columns, read_motive_csv
+    from .mocap import check_map, estimate_time_offset, mocap_columns, read_motive_csv
     from .output import recording_inputs
     from .recording import write_recording
 
@@ -542,6 +542,7 @@ def cmd_import_mocap(args: argparse.Namespace) -> int:
     rec = _load(args.recording, args.skip_bad)
     bodies = read_motive_csv(args.csv, up_axis=args.up)
     names = dict(kv.split("=", 1) for kv in _kv_list(args.map, "--map BODY=NAME"))
+    check_map(rec, bodies, names)
     offset = args.offset
     if offset is None:
         last = max((b for b in names if b.startswith("seg")), default=None)
@@ -553,8 +554,8 @@ def cmd_import_mocap(args: argparse.Namespace) -> int:
     frames = rec.frames.drop(columns=[c for c in cols.columns if c in rec.frames.columns])
     frames = pd.concat([frames.reset_index(drop=True), cols], axis=1)
     out = write_recording(args.out, rec.meta, frames, force=args.force)
-    occluded = {b: int(cols[f"mc_{b}_x"].isna().sum()) for b in names}
-    print(f"wrote {out} with mc_ columns for {', '.join(names)} (blank frames: {occluded})")
+    covered = ", ".join(f"{b} {int(cols[f'mc_{b}_x'].notna().sum())} of {len(rec)}" for b in names)
+    print(f"wrote {out} with mc_ columns for {', '.join(names)} (frames covered: {covered})")
     return 0
 
 

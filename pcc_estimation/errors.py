@@ -8,7 +8,7 @@ found, with a message that names the file (row, column, topic, port or motor) an
 
 from __future__ import annotations
 
-__all__ = ["PccError", "OutputError"]
+__all__ = ["PccError", "OutputError", "UsageError"]
 
 
 class PccError(Exception):
@@ -17,3 +17,8 @@ class PccError(Exception):
 
 class OutputError(PccError):
     """An output that would overwrite something (an existing result, or an input)."""
+
+
+class UsageError(PccError, RuntimeError):
+    """A request that cannot be carried out this way (a missing optional package, an offline-only
+    estimator run live); also a ``RuntimeError``, as these were before."""

@@ -2,7 +2,8 @@
 
 Motive writes a metadata row, a blank row, then ``Type``, ``Name``, ``ID``, the category
 (``Rotation``/``Position``) and the axis row (``Frame, Time (Seconds), X, Y, Z, W, X, Y, Z``),
-then one row per frame; an occluded body has blank cells. Quaternions are ``X, Y, Z, W`` there
+then one row per frame; an occluded body has blank cells, and a row may stop early (its missing
+cells are blank, in the header too). Quaternions are ``X, Y, Z, W`` there
 and become ``(w, x, y, z)`` here. Motive's world is Y-up by default; ``up_axis="y"`` turns it
 into the project's Z-up world (``x, -z, y``).
 """
@@ -19,11 +20,12 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
 from .kinematics import log_so3, quat_wxyz_to_matrix
-from .recording import Recording, RecordingError
+from .recording import Recording, RecordingError, check_body
 
 __all__ = [
     "RigidBody",
     "read_motive_csv",
+    "check_map",
     "mocap_columns",
     "estimate_time_offset",
     "resample_track",
@@ -46,12 +48,15 @@ class RigidBody:
         Position in W, m (NaN where occluded).
     quat_wxyz : ndarray, shape (frames, 4)
         Orientation in W (NaN where occluded).
+    source : str
+        The export it was read from (for messages).
     """
 
     name: str
     t: Array
     p: Array
     quat_wxyz: Array
+    source: str = "<memory>"
 
 
 def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody]:
@@ -66,10 +71,14 @@ def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody
     if up_axis not in ("y", "z"):
         raise ValueError(f"up_axis must be 'y' or 'z', got {up_axis!r}")
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
             rows = list(csv.reader(fh))
     except OSError as e:
         raise RecordingError(f"{path}: cannot read ({e})") from None
+    except UnicodeDecodeError as e:
+        raise RecordingError(f"{path}: not UTF-8 text (byte at offset {e.start})") from None
+    except csv.Error as e:
+        raise RecordingError(f"{path}: malformed CSV ({e})") from None
     for key in ("Type", "Name"):
         if key not in {c.strip() for r in rows[:12] for c in r[:3]}:
             raise RecordingError(f"{path}: not a Motive CSV export (no {key!r} header row)")
@@ -79,9 +88,15 @@ def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody
     if axis_row is None:
         raise RecordingError(f"{path}: no 'Frame, Time' axis row in the header")
     cat_row = axis_row - 1
-    types, names, cats, axes = rows[type_row], rows[name_row], rows[cat_row], rows[axis_row]
+    width = len(rows[axis_row])
+
+    def padded(row: list[str]) -> list[str]:  # a row that stops early is blank to the end
+        return [c.strip() for c in row[:width]] + [""] * (width - len(row))
+
+    types, names, cats, axes = (padded(rows[i]) for i in (type_row, name_row, cat_row, axis_row))
     data = rows[axis_row + 1 :]
-    width = len(axes)
+    if not data:
+        raise RecordingError(f"{path}: no data rows after the header")
     table = np.full((len(data), width), np.nan)
     for r, row in enumerate(data):
         for c in range(min(width, len(row))):
@@ -96,10 +111,20 @@ def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody
     t = table[:, 1]
     bodies: dict[str, dict[str, int]] = {}
     for c in range(2, width):
-        if c >= len(types) or types[c].strip() != "Rigid Body":
+        if types[c] != "Rigid Body":
             continue
-        key = f"{cats[c].strip()}_{axes[c].strip()}"
-        bodies.setdefault(names[c].strip(), {})[key] = c
+        if not names[c]:
+            raise RecordingError(
+                f"{path}: column {c + 1} is a rigid body column without a name in the Name row"
+            )
+        bodies.setdefault(names[c], {})[f"{cats[c]}_{axes[c]}"] = c
+    if not bodies:
+        kinds = sorted({k for k in types[2:] if k})
+        has = f" (it has {', '.join(kinds)} columns)" if kinds else ""
+        raise RecordingError(
+            f"{path}: no rigid body in the export{has}; export rigid bodies "
+            "(Rotation Type: Quaternion)"
+        )
     out = {}
     conv = _Y_UP if up_axis == "y" else np.eye(3)
     for name, cols in bodies.items():
@@ -117,7 +142,7 @@ def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody
             R = conv @ Rotation.from_quat(q_xyzw[ok]).as_matrix() @ conv.T
             quat[ok] = Rotation.from_matrix(R).as_quat(canonical=True, scalar_first=True)
         p[~ok] = np.nan
-        out[name] = RigidBody(name, t, p, quat)
+        out[name] = RigidBody(name, t, p, quat, str(path))
     return out
 
 
@@ -198,6 +223,25 @@ def _resample(body: RigidBody, t: Array) -> tuple[Array, Array]:
     return p, q
 
 
+def check_map(recording: Recording, bodies: dict[str, RigidBody], names: dict[str, str]) -> None:
+    """Check a map project body -> Motive rigid body name (:func:`mocap_columns`).
+
+    Raises
+    ------
+    RecordingError
+        A body that is not ``base`` or ``seg1``..``seg{n}`` of the recording, or a name the
+        export does not have.
+    """
+    for body, motive_name in names.items():
+        check_body(body, recording.n, f"--map {body}={motive_name}")
+        if motive_name not in bodies:
+            source = next(iter(bodies.values())).source if bodies else "the export"
+            raise RecordingError(
+                f"{source}: no rigid body {motive_name!r} (--map {body}={motive_name}); "
+                f"it has {', '.join(repr(b) for b in bodies)}"
+            )
+
+
 def mocap_columns(
     recording: Recording,
     bodies: dict[str, RigidBody],
@@ -215,14 +259,34 @@ def mocap_columns(
         Project body (``base``, ``seg1``..) -> Motive rigid body name.
     time_offset : float
         Motive time of the recording's ``t = 0``, s.
+
+    Raises
+    ------
+    RecordingError
+        A bad map (:func:`check_map`), or a body whose track covers none of the recording's
+        frames (time ranges apart, or every sample occluded): a partial coverage is blank
+        where uncovered, and counted by the caller.
     """
+    check_map(recording, bodies, names)
     cols: dict[str, Array] = {}
     for body, motive_name in names.items():
-        if motive_name not in bodies:
+        rb = bodies[motive_name]
+        p, q = _resample(rb, recording.t + time_offset)
+        if not np.isfinite(p).all(axis=1).any():
+            seen = np.isfinite(rb.p).all(axis=1)
+            if not seen.any():
+                why = "every one of its samples is blank (occluded)"
+            else:
+                t0, t1 = rb.t[seen][[0, -1]] - time_offset
+                why = (
+                    f"its samples span {t0:.3f}..{t1:.3f} s of recording time (offset "
+                    f"{time_offset:+.3f} s), the recording {recording.t[0]:.3f}.."
+                    f"{recording.t[-1]:.3f} s"
+                )
             raise RecordingError(
-                f"no rigid body {motive_name!r} in the export (has {', '.join(bodies)})"
+                f"{rb.source}: rigid body {motive_name!r} ({body}) covers none of the "
+                f"{len(recording)} frames of {recording.source}: {why}"
             )
-        p, q = _resample(bodies[motive_name], recording.t + time_offset)
         for a, col in zip("xyz", p.T, strict=True):
             cols[f"mc_{body}_{a}"] = col
         for a, col in zip("wxyz", q.T, strict=True):
@@ -258,6 +322,11 @@ def estimate_time_offset(
         a, b = w_imu[ok] - w_imu[ok].mean(), w_mc[ok] - w_mc[ok].mean()
         scores.append(float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-300)))
     scores = np.array(scores)
+    if not np.isfinite(scores).any():
+        raise RecordingError(
+            f"{body.source}: rigid body {body.name!r} and IMU {imu} never overlap by 10 frames "
+            f"within +/-{max_offset:g} s: cannot estimate the time offset (give --offset)"
+        )
     k = int(np.argmax(scores))
     if 0 < k < len(scores) - 1 and np.all(np.isfinite(scores[k - 1 : k + 2])):
         s0, s1, s2 = scores[k - 1 : k + 2]

@@ -45,6 +45,9 @@ __all__ = [
     "write_recording",
     "imu_columns",
     "read_column",
+    "MC_BODY",
+    "MC_MARKER",
+    "check_body",
     "absurd",
     "ABSURD",
 ]
@@ -76,6 +79,22 @@ class RecordingError(PccError, ValueError):
 
     Also a ``ValueError``, as it was before :class:`~pcc_estimation.errors.PccError` existed.
     """
+
+
+#: Motion-capture rigid bodies of the ``mc_`` columns: the base and the segment tips.
+MC_BODY = re.compile(r"^(base|seg[1-9][0-9]*)$")
+#: Motion-capture markers (position only, ``mc_{name}_x, y, z``): other identifiers.
+MC_MARKER = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+def check_body(name: str, n: int | None, what: str) -> None:
+    """Raise :class:`RecordingError` unless ``name`` is a rigid body of an ``n``-segment robot
+    (``base``, ``seg1``..``seg{n}``; any ``segN`` when ``n`` is None); ``what`` starts the
+    message (the option or file it came from)."""
+    if not MC_BODY.match(name):
+        raise RecordingError(f"{what}: the body must be base or seg1, seg2, ..., got {name!r}")
+    if n is not None and name != "base" and int(name[3:]) > n:
+        raise RecordingError(f"{what}: body {name}: the robot has {n} segment(s)")
 
 
 def read_column(column: str, meta: Meta | None = None) -> bool:

@@ -49,7 +49,10 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from .mocap import resample_track
 from .output import check_output
 from .recording import (
+    ABSURD,
     FORMAT,
+    MC_BODY,
+    MC_MARKER,
     RECORDING_FILES,
     Meta,
     Recording,
@@ -80,14 +83,14 @@ Array = NDArray[np.float64]
 Kind = Literal["imu", "body", "marker"]
 Stamp = Literal["header", "receive"]
 
-# Same threshold as the recording reader: shorter quaternions are "zero" (no orientation).
+# Same thresholds as the recording reader: shorter quaternions are "zero" (no orientation), a
+# value this large is absurd (bad input).
 _MIN_QUAT_NORM = 1e-6
+_ABSURD = ABSURD["value"]
 _FLOATS = {"float32", "float64"}
 _INTS = {"int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64", "byte", "char"}
 # TOPIC[:FIELD][@ID_FIELD=IDS]; ROS names cannot contain ':', '@' or '='.
 _SPEC = re.compile(r"^(?P<topic>[^:@=\s]+)(?::(?P<field>[^@]*))?(?:@(?P<idf>[^=]+)=(?P<ids>.*))?$")
-_BODY = re.compile(r"^(base|seg[1-9][0-9]*)$")
-_MARKER = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
 
 class RosbagError(RecordingError):
@@ -182,9 +185,9 @@ def parse_named_spec(text: str, kind: Kind) -> StreamSpec:
     name = name.strip()
     if not sep or not rest:
         raise RosbagError(f"{what} {text!r}: expected NAME=TOPIC[:FIELD][@ID_FIELD=ID]")
-    if kind == "body" and not _BODY.match(name):
+    if kind == "body" and not MC_BODY.match(name):
         raise RosbagError(f"{what} {text!r}: the body must be base or seg1, seg2, ...")
-    if kind == "marker" and (not _MARKER.match(name) or _BODY.match(name)):
+    if kind == "marker" and (not MC_MARKER.match(name) or MC_BODY.match(name)):
         raise RosbagError(
             f"{what} {text!r}: the name must be a word other than base and segN "
             "(its columns are mc_NAME_x, y, z)"
@@ -813,8 +816,8 @@ def _add(acc: _Acc, msg: Any, ns: int, k: int, sel: str, skip_bad: bool) -> None
     where = f"{acc.spec.topic} message {k}{sel} at {format_ros_time(ns)}"
     if acc.spec.kind == "marker":
         p = (float(v.x), float(v.y), float(v.z))
-        if not all(math.isfinite(a) for a in p):
-            acc.invalid.append(f"{where}: non-finite position")
+        if not all(math.isfinite(a) and abs(a) < _ABSURD for a in p):
+            acc.invalid.append(f"{where}: non-finite or absurd position")
             p = (math.nan,) * 3
         acc.ns.append(ns)
         acc.p.append(p)
@@ -826,14 +829,13 @@ def _add(acc: _Acc, msg: Any, ns: int, k: int, sel: str, skip_bad: bool) -> None
         rot, p = v, (0.0, 0.0, 0.0)
     # ROS order (x, y, z, w) -> the project's (w, x, y, z), here and nowhere else.
     q = (float(rot.w), float(rot.x), float(rot.y), float(rot.z))
-    norm = math.sqrt(sum(a * a for a in q))
     problem = None
-    if not math.isfinite(norm):
-        problem = f"non-finite quaternion (x, y, z, w) = ({q[1]}, {q[2]}, {q[3]}, {q[0]})"
-    elif norm < _MIN_QUAT_NORM:
+    if not all(math.isfinite(a) and abs(a) < _ABSURD for a in q):
+        problem = f"non-finite or absurd quaternion (x, y, z, w) = {q[1:] + q[:1]}"
+    elif (norm := math.sqrt(sum(a * a for a in q))) < _MIN_QUAT_NORM:
         problem = "zero quaternion"
-    elif acc.spec.kind == "body" and not all(math.isfinite(a) for a in p):
-        problem = "non-finite position"
+    elif acc.spec.kind == "body" and not all(math.isfinite(a) and abs(a) < _ABSURD for a in p):
+        problem = "non-finite or absurd position"
     if problem is not None:
         if acc.spec.kind == "imu":
             cov = getattr(msg, "orientation_covariance", None)

@@ -95,6 +95,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from .errors import PccError
 from .kinematics import (
     E_Z,
     drift_rotation,
@@ -120,6 +121,7 @@ from .recording import (
 )
 
 __all__ = [
+    "ScenarioError",
     "MOTIONS",
     "GRAVITY",
     "MAG_FIELD_UT",
@@ -138,6 +140,12 @@ __all__ = [
 Array = NDArray[np.float64]
 
 MOTIONS = ("static", "dynamic", "random")
+
+
+class ScenarioError(PccError, ValueError):
+    """A scenario option out of its range, or options that contradict each other (one line)."""
+
+
 GRAVITY = 9.81  # m/s^2, along -e_z in W
 MAG_FIELD_UT = 50.0  # uT, magnitude of the earth field
 MAG_INCLINATION_DEG = 60.0  # deg below the horizon, horizontal part towards world +x (north)
@@ -339,12 +347,12 @@ class Scenario:
 
         n = self.n_segments
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-            raise ValueError(f"n_segments must be a positive integer, got {n!r}")
+            raise ScenarioError(f"n_segments must be a positive integer, got {n!r}")
         put("n_segments", int(n))
         if self.lengths is not None:
             put("lengths", tuple(float(v) for v in self.lengths))
             if len(self.lengths) != n or any(not v > 0 for v in self.lengths):
-                raise ValueError(f"lengths must be {n} positive numbers (m), got {self.lengths}")
+                raise ScenarioError(f"lengths must be {n} positive numbers (m), got {self.lengths}")
         for key in (
             "rate_hz",
             "motion_bandwidth_hz",
@@ -355,33 +363,33 @@ class Scenario:
             "bend_duration",
         ):
             if not getattr(self, key) > 0:
-                raise ValueError(f"{key} must be positive, got {getattr(self, key)!r}")
+                raise ScenarioError(f"{key} must be positive, got {getattr(self, key)!r}")
         if not self.straight_until >= 0:
-            raise ValueError(f"straight_until must be >= 0 s, got {self.straight_until!r}")
+            raise ScenarioError(f"straight_until must be >= 0 s, got {self.straight_until!r}")
         if not self.duration > self.straight_until:
-            raise ValueError(
+            raise ScenarioError(
                 f"duration ({self.duration} s) must be longer than straight_until "
                 f"({self.straight_until} s)"
             )
         if self.motion not in MOTIONS:
-            raise ValueError(f"motion must be one of {MOTIONS}, got {self.motion!r}")
+            raise ScenarioError(f"motion must be one of {MOTIONS}, got {self.motion!r}")
         if self.poses is not None:
             put("poses", tuple(tuple(float(v) for v in p) for p in self.poses))
             if not self.poses or any(len(p) != 2 * n for p in self.poses):
-                raise ValueError(
+                raise ScenarioError(
                     f"poses must be a non-empty list of flat (dx1, dy1, ...) poses of "
                     f"{2 * n} numbers (rad) for {n} segments"
                 )
         if not (self.hold >= 0 and self.transition >= 0 and self.hold + self.transition > 0):
-            raise ValueError("hold and transition must be >= 0 s and not both zero")
+            raise ScenarioError("hold and transition must be >= 0 s and not both zero")
         put("base_orientation_wxyz", _unit_quat(self.base_orientation_wxyz, "base_orientation"))
         if self.imu_s is not None:
             put("imu_s", tuple(float(v) for v in self.imu_s))
             if len(self.imu_s) != n or any(not 0 < v <= 1 for v in self.imu_s):
-                raise ValueError(f"imu_s must be {n} numbers in (0, 1], got {self.imu_s}")
+                raise ScenarioError(f"imu_s must be {n} numbers in (0, 1], got {self.imu_s}")
         if self.imu_mount_wxyz is not None:
             if len(self.imu_mount_wxyz) != n:
-                raise ValueError(f"imu_mount_wxyz must have {n} quaternions")
+                raise ScenarioError(f"imu_mount_wxyz must have {n} quaternions")
             put(
                 "imu_mount_wxyz",
                 tuple(
@@ -408,48 +416,48 @@ class Scenario:
             "bend_amplitude_deg",
         ):
             if not getattr(self, key) >= 0:
-                raise ValueError(f"{key} must be >= 0, got {getattr(self, key)!r}")
+                raise ScenarioError(f"{key} must be >= 0, got {getattr(self, key)!r}")
         jumps = []
         for j in self.jumps:
             j = j if isinstance(j, DriftJump) else DriftJump(*j)
             if not 1 <= j.imu <= n or int(j.imu) != j.imu:
-                raise ValueError(f"jump {j}: imu must be an integer in 1..{n}")
+                raise ScenarioError(f"jump {j}: imu must be an integer in 1..{n}")
             if not j.t > self.straight_until:
-                raise ValueError(
+                raise ScenarioError(
                     f"jump {j}: t must be after the calibration window ({self.straight_until} s)"
                 )
             jumps.append(DriftJump(float(j.t), int(j.imu), float(j.angle_deg)))
         put("jumps", tuple(jumps))
         if self.random_jumps < 0 or int(self.random_jumps) != self.random_jumps:
-            raise ValueError(f"random_jumps must be an integer >= 0, got {self.random_jumps!r}")
+            raise ScenarioError(f"random_jumps must be an integer >= 0, got {self.random_jumps!r}")
         put("random_jumps", int(self.random_jumps))
         if self.board_twist_deg is not None:
             put("board_twist_deg", tuple(float(v) for v in self.board_twist_deg))
             if len(self.board_twist_deg) != n:
-                raise ValueError(f"board_twist_deg must have {n} values (deg)")
+                raise ScenarioError(f"board_twist_deg must have {n} values (deg)")
         put(
             "calibration_bend_planes_deg", tuple(float(v) for v in self.calibration_bend_planes_deg)
         )
         if not self.duration > self.motion_start:
-            raise ValueError(
+            raise ScenarioError(
                 f"duration ({self.duration} s) must be longer than the calibration windows "
                 f"({self.motion_start} s)"
             )
         if self.mocap_until is not None:
             put("mocap_until", float(self.mocap_until))
             if not self.mocap:
-                raise ValueError("mocap_until needs mocap=True (motion-capture columns)")
+                raise ScenarioError("mocap_until needs mocap=True (motion-capture columns)")
             if not self.mocap_until > self.straight_until:
-                raise ValueError(
+                raise ScenarioError(
                     f"mocap_until ({self.mocap_until} s) must be after straight_until "
                     f"({self.straight_until} s)"
                 )
         if not 0 <= self.mocap_occlusion < 1:
-            raise ValueError(f"mocap_occlusion must be in [0, 1), got {self.mocap_occlusion!r}")
+            raise ScenarioError(f"mocap_occlusion must be in [0, 1), got {self.mocap_occlusion!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
-            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+            raise ScenarioError(f"seed must be an integer, got {self.seed!r}")
         if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
+            raise ScenarioError(f"seed must be >= 0, got {self.seed}")
 
     @property
     def segment_lengths(self) -> Array:
@@ -482,7 +490,7 @@ def _unit_quat(q: Any, what: str) -> tuple[float, float, float, float]:
     v = np.asarray(q, dtype=float)
     norm = float(np.linalg.norm(v)) if v.shape == (4,) else 0.0
     if not (norm > 1e-9 and np.isfinite(norm)):
-        raise ValueError(f"{what} must be a nonzero finite quaternion (w, x, y, z), got {q!r}")
+        raise ScenarioError(f"{what} must be a nonzero finite quaternion (w, x, y, z), got {q!r}")
     return tuple(float(x) for x in v / norm)  # type: ignore[return-value]
 
 
@@ -1281,7 +1289,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
     Raises
     ------
-    ValueError
+    ScenarioError
         For inconsistent options (e.g. a jump on an IMU that does not exist).
     """
     base = SCENARIOS[getattr(args, "scenario", None) or _DEFAULT_PRESET]
@@ -1344,11 +1352,11 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         if len(s) == 1:
             s = s * n
         if len(s) != n:
-            raise ValueError(f"--imu-s needs 1 or {n} values, got {len(s)}")
+            raise ScenarioError(f"--imu-s needs 1 or {n} values, got {len(s)}")
         changes["imu_s"] = s
     if get("board_twist") is not None:
         if len(get("board_twist")) != n:
-            raise ValueError(f"--board-twist needs {n} values (one per IMU)")
+            raise ScenarioError(f"--board-twist needs {n} values (one per IMU)")
         changes["board_twist_deg"] = tuple(get("board_twist"))
     elif n != base.n_segments and base.board_twist_deg is not None:
         changes["board_twist_deg"] = None
@@ -1360,7 +1368,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         jumps = []
         for t, imu, deg in get("jump"):
             if imu != int(imu):
-                raise ValueError(f"--jump {t:g} {imu:g} {deg:g}: IMU must be an integer index")
+                raise ScenarioError(f"--jump {t:g} {imu:g} {deg:g}: IMU must be an integer index")
             jumps.append(DriftJump(t=float(t), imu=int(imu), angle_deg=float(deg)))
         changes["jumps"] = tuple(jumps)
     return replace(base, **changes)

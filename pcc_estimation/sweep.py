@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from .errors import UsageError
+
 __all__ = ["run_tasks"]
 
 
@@ -47,7 +49,7 @@ def run_tasks(
     try:
         from distributed import Client, LocalCluster
     except ImportError as e:  # pragma: no cover - exercised only without the extra
-        raise RuntimeError(
+        raise UsageError(
             "Dask is not installed: pip install 'pcc-estimation[dask]' (or use serial=True)"
         ) from e
     if scheduler is not None:

@@ -68,7 +68,7 @@ def _message(ts, s: Stream, j: int):
     vec = T["geometry_msgs/msg/Vector3"]
     if s.msgtype == "sensor_msgs/msg/Imu":
         cov = np.zeros(9)
-        if s.q_xyzw is not None and np.linalg.norm(s.q_xyzw[j]) == 0:
+        if s.q_xyzw is not None and not np.any(s.q_xyzw[j]):
             cov[0] = -1.0  # how drivers say "no orientation"
         zero = vec(x=0.0, y=0.0, z=0.0)
         return T[s.msgtype](
@@ -330,11 +330,12 @@ def test_receive_time_and_headerless_messages(tmp_path, rng):
     np.testing.assert_array_equal(tracks[0].stamp_ns, np.sort(sc["/imu_base"].recv))
 
 
-@pytest.mark.parametrize("value", ["zero", "nan"])
+@pytest.mark.parametrize("value", ["zero", "nan", "1e308"])
 def test_bad_quaternion_is_one_line_or_skipped(tmp_path, rng, value):
     sc = _scenario(rng)
     j = 17  # frame 17 of IMU 1: on the grid, inside the common range
-    sc["/imu_base"].q_xyzw[j] = [0.0, 0.0, 0.0, 0.0] if value == "zero" else [np.nan, 0, 0, 1]
+    bad = {"zero": [0.0, 0.0, 0.0, 0.0], "nan": [np.nan, 0, 0, 1], "1e308": [1e308, 0, 0, 1]}
+    sc["/imu_base"].q_xyzw[j] = bad[value]
     bag = _write_bag(tmp_path / "run", "ros2-mcap", sc)
     stamp = int(sc["/imu_base"].stamps[j])
     sec, nsec = divmod(stamp, 1_000_000_000)
@@ -343,7 +344,7 @@ def test_bad_quaternion_is_one_line_or_skipped(tmp_path, rng, value):
     msg = str(e.value)
     assert "\n" not in msg
     assert msg.startswith(f"/imu_base message {j + 1} at {sec}.{nsec:09d} s: ")
-    assert ("zero quaternion" if value == "zero" else "non-finite quaternion") in msg
+    assert ("zero quaternion" if value == "zero" else "non-finite or absurd quaternion") in msg
     assert ("orientation_covariance[0] = -1" in msg) == (value == "zero")
     assert msg.endswith("--skip-bad skips such messages")
     assert not (tmp_path / "rec").exists()

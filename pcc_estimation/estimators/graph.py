@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from .. import factors as F
 from ..calibration import Calibration, calibrate
+from ..errors import UsageError
 from ..recording import Recording
 from .base import Estimate, Estimator, frames_of
 from .lengths import TendonReading
@@ -371,7 +372,7 @@ class SmootherEstimator(_FactorGraphBase):
         self, state: GraphState, t: float, R_W_imu: Array, tendons: TendonReading | None = None
     ) -> tuple[GraphState, Estimate]:
         if self.params.batch:
-            raise RuntimeError("smoother with batch=1 works offline only: use run()")
+            raise UsageError("smoother with batch=1 works offline only: use run() (pcc reprocess)")
         k = state.k + 1
         dt = None if state.k < 0 else max(t - state.t, 1e-6)
         graph = self._frame_factors(k, dt, R_W_imu, tendons=tendons)
