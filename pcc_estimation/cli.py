@@ -294,8 +294,13 @@ def _unique_labels(paths: list[str]) -> list[str]:
     depth = [1] * len(paths)
     while True:
         labels = ["-".join(pp[-d:]) for pp, d in zip(parts, depth, strict=True)]
+        # lengthen a label only where another path has it (the same path given twice cannot be
+        # told apart by its parents: it is numbered below)
         grow = [
-            i for i, lb in enumerate(labels) if labels.count(lb) > 1 and depth[i] < len(parts[i])
+            i
+            for i, (lb, pp) in enumerate(zip(labels, parts, strict=True))
+            if depth[i] < len(pp)
+            and any(o == lb and q != pp for o, q in zip(labels, parts, strict=True))
         ]
         if not grow:
             break

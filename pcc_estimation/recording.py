@@ -764,13 +764,14 @@ def write_recording(
     OutputError
         ``path`` exists and is not empty, and ``force`` is not given.
 
-    Both files are written atomically (:func:`~pcc_estimation.output.atomic_path`): after a
-    failure each holds its old content or the new one, whole.
+    Both files are written atomically (:func:`~pcc_estimation.output.atomic_path`), and only
+    once both are complete: a failure while writing either leaves the old recording as it was.
     """
-    from .output import atomic_to_csv, atomic_write_text, check_output
+    from .output import atomic_path, check_output
 
     path = check_output(path, force=force, writes=RECORDING_FILES)
     path.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path / "meta.json", json.dumps(meta.to_dict(), indent=2) + "\n")
-    atomic_to_csv(frames, path / "frames.csv", index=False, float_format=float_format)
+    with atomic_path(path / "meta.json") as tmp_meta, atomic_path(path / "frames.csv") as tmp_csv:
+        tmp_meta.write_text(json.dumps(meta.to_dict(), indent=2) + "\n")
+        frames.to_csv(tmp_csv, index=False, float_format=float_format)
     return path
