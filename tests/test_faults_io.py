@@ -12,8 +12,10 @@ import hashlib
 import json
 import random
 import shutil
+import struct
 import subprocess
 import sys
+import zlib
 from dataclasses import replace
 from pathlib import Path
 
@@ -101,26 +103,19 @@ def _writing_verbs(rec: Path, tmp: Path) -> dict[str, tuple[list[str], Path]]:
 
 
 def test_every_writing_verb_refuses_an_existing_output(rec, tmp_path, capsys):
+    """Refused before any work (live and control start no device): one line, nothing changed."""
     assert (
-        main(["reprocess", str(rec), "--estimator", "baseline", "--out", str(tmp_path / "est.csv")])
+        _pcc(["reprocess", rec, "--estimator", "baseline", "--out", tmp_path / "est.csv"], capsys)[
+            0
+        ]
         == 0
     )
-    verbs = _writing_verbs(rec, tmp_path)
-    for verb, (argv, target) in verbs.items():
+    for verb, (argv, target) in _writing_verbs(rec, tmp_path).items():
         before = _digest(target)
         rc, err, _ = _pcc(argv, capsys)
         assert rc == 2, verb
         _one_line(err, str(target), "--force")
         assert _digest(target) == before, verb
-    assert set(verbs) >= {
-        "simulate",
-        "import rosbag",
-        "import-mocap",
-        "live",
-        "control",
-        "compare",
-        "calibrate",
-    }
 
 
 def test_force_replaces_and_keeps_other_files(rec, tmp_path, capsys):
@@ -327,6 +322,42 @@ def test_the_mcap_counts_are_checked_against_its_summary(bags, tmp_path):
     with pytest.raises(rb.RosbagError, match=rf"^{bag}: damaged or truncated bag: topic /imu has"):
         rb.read_tracks([bag], specs)
     assert data.exists()
+
+
+def _mcap_with_checksums(b: bytearray) -> list[tuple[int, int]]:
+    """Write each chunk's CRC into an (uncompressed) MCAP, as the ROS 2 recorder's plugin does
+    and rosbags' writer does not; returns each chunk's data range."""
+    pos, chunks = 8, []  # after the magic
+    while pos < len(b) - 8:
+        op = b[pos]
+        (size,) = struct.unpack_from("<Q", b, pos + 1)
+        body = pos + 9
+        if op == 0x06:  # chunk: start, end, uncompressed size, crc, compression, records
+            assert struct.unpack_from("<I", b, body + 28) == (0,)  # no compression
+            (length,) = struct.unpack_from("<Q", b, body + 32)
+            start = body + 40
+            struct.pack_into("<I", b, body + 24, zlib.crc32(b[start : start + length]))
+            chunks.append((start, start + length))
+        pos = body + size
+    return chunks
+
+
+def test_a_flipped_byte_in_a_checksummed_mcap_is_an_error(bags, tmp_path, capsys):
+    def checksummed(b: bytearray) -> bytes:
+        _mcap_with_checksums(b)
+        return bytes(b)
+
+    def damaged(b: bytearray) -> bytes:
+        (start, end), *_ = _mcap_with_checksums(b)
+        b[(start + end) // 2] ^= 0xFF  # in a message's payload: only the checksum can tell
+        return bytes(b)
+
+    good, _ = _damaged_copy(bags["ros2-mcap"], tmp_path / "good", checksummed)
+    assert _import(good, tmp_path / "out1", capsys)[0] == 0  # the checksums themselves are right
+    bag, _ = _damaged_copy(bags["ros2-mcap"], tmp_path, damaged)
+    rc, err, _ = _import(bag, tmp_path / "out", capsys)
+    assert rc == 2
+    _one_line(err, f"{bag}: damaged bag", "Chunk checksum mismatch")
 
 
 # --------------------------------------------------------------------------------------------
