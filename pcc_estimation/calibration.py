@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares, minimize_scalar
 from scipy.spatial.transform import Rotation
 
+from .errors import PccError
 from .kinematics import (
     drift_rotation,
     exp_so3,
@@ -49,6 +50,7 @@ from .kinematics import (
 from .recording import QUAT_FAULTS, Recording, RecordingError, RobotSpec, quaternion_faults
 
 __all__ = [
+    "CalibrationError",
     "Calibration",
     "MountingEstimate",
     "TendonCalibration",
@@ -61,6 +63,11 @@ __all__ = [
     "orientation_sigma",
     "with_mountings",
 ]
+
+
+class CalibrationError(PccError, ValueError):
+    """A calibration that cannot be made from what was recorded (one line saying why)."""
+
 
 CALIBRATION_METHODS = ("auto", "straight", "bends", "mocap")
 #: The straight window must keep at least this many frames with a good report from every IMU
@@ -310,7 +317,7 @@ def calibrate_window(
     if quat_wxyz.ndim != 3 or quat_wxyz.shape[1:] != (robot.n, 4):
         raise ValueError(f"expected (frames, {robot.n}, 4) quaternions, got {quat_wxyz.shape}")
     if len(quat_wxyz) == 0:
-        raise ValueError("empty calibration window")
+        raise CalibrationError("empty calibration window")
     # Leave out whole frames with a bad report, as the recording reader does (skip_bad), so a
     # live calibration equals the one reprocessing computes from the recording.
     faults = quaternion_faults(quat_wxyz)
@@ -323,7 +330,7 @@ def calibrate_window(
             bad.append(
                 f"imu{i + 1} {int(kinds[1:].sum())} ({QUAT_FAULTS[int(kinds[1:].argmax()) + 1]})"
             )
-        raise ValueError(
+        raise CalibrationError(
             f"calibration window: {int(good.sum())} of {len(quat_wxyz)} frames have a good report "
             f"from every IMU, {need} needed; bad reports: {', '.join(bad)}"
         )
@@ -464,7 +471,7 @@ def estimate_twist_from_bends(
     """
     spec = recording.meta.calibration
     if not spec.bends:
-        raise RecordingError(f"{recording.source}: meta.json declares no calibration.bends")
+        raise RecordingError(f"{recording.meta_source}: declares no calibration.bends")
     base = calibrate(recording, method="straight") if base is None else base
     n = base.n
     t = recording.t
@@ -591,7 +598,7 @@ def estimate_mounting_from_mocap(
     """
     until = recording.meta.calibration.mocap_until
     if until is None:
-        raise RecordingError(f"{recording.source}: meta.json declares no calibration.mocap_until")
+        raise RecordingError(f"{recording.meta_source}: declares no calibration.mocap_until")
     base = calibrate(recording, method="straight") if base is None else base
     n = base.n
     use = recording.valid & (recording.t <= until)
@@ -691,7 +698,9 @@ def calibrate(
         ``mounting`` holds the estimate (None for the declared mountings).
     """
     if method not in CALIBRATION_METHODS:
-        raise ValueError(f"calibration method must be one of {CALIBRATION_METHODS}, got {method!r}")
+        raise CalibrationError(
+            f"calibration method must be one of {CALIBRATION_METHODS}, got {method!r}"
+        )
     mask = recording.calibration_mask
     R_W_0 = _mocap_base(recording, mask) if use_mocap_base else None
     base = calibrate_window(recording.quat_wxyz[mask], recording.robot, R_W_0)

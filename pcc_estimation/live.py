@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .calibration import calibrate_tendons, calibrate_window
+from .calibration import CalibrationError, calibrate_tendons, calibrate_window
 from .control import ControllerParams, TendonMap, control_step, target_at
-from .drivers.imu import ImuStream, imu_count_error
+from .drivers.imu import DeviceError, ImuStream, imu_count_error
 from .drivers.imu_protocol import ImuFrame
 from .drivers.motors import TendonMotors
 from .estimators.base import Estimate, Estimator, Frame
@@ -287,7 +287,7 @@ def run_live(
                     )
                 if t > duration:
                     if not calibrated:
-                        raise ValueError(
+                        raise DeviceError(
                             f"{stream.port}: the run ended at t={t_prev:.2f} s, before the "
                             f"calibration window (t <= {calibration_s:g} s) was complete: "
                             "no estimates"
@@ -296,7 +296,9 @@ def run_live(
                 quat = f.quat_wxyz
                 if raw:
                     if f.gyro is None:
-                        raise ValueError(f"{stream.port}: raw mode expected, the board sends fused")
+                        raise DeviceError(
+                            f"{stream.port}: raw mode expected, the board sends fused"
+                        )
                     R = []
                     for i, flt in enumerate(filters):
                         dt = t - filtered_at[i] if flt.R is not None else 0.0
@@ -344,8 +346,8 @@ def run_live(
                     window = [p for p, _ in pending if p.t <= calibration_s]
                     try:
                         cal = calibrate_window(np.array([p.quat_wxyz for p in window]), robot)
-                    except ValueError as e:
-                        raise ValueError(
+                    except CalibrationError as e:
+                        raise DeviceError(
                             f"{stream.port}: {e}; keep the robot straight and still until the "
                             f"IMUs report (the window is t <= {calibration_s:g} s)"
                         ) from None

@@ -33,7 +33,7 @@ import copy
 import json
 import math
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from operator import attrgetter
 from pathlib import Path
@@ -42,12 +42,24 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
-from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from .mocap import resample_track
-from .recording import FORMAT, Meta, Recording, RecordingError, imu_columns, write_recording
+from .output import check_output
+from .recording import (
+    ABSURD,
+    FORMAT,
+    MC_BODY,
+    MC_MARKER,
+    RECORDING_FILES,
+    Meta,
+    Recording,
+    RecordingError,
+    imu_columns,
+    write_recording,
+)
 
 __all__ = [
     "RosbagError",
@@ -71,14 +83,14 @@ Array = NDArray[np.float64]
 Kind = Literal["imu", "body", "marker"]
 Stamp = Literal["header", "receive"]
 
-# Same threshold as the recording reader: shorter quaternions are "zero" (no orientation).
+# Same thresholds as the recording reader: shorter quaternions are "zero" (no orientation), a
+# value this large is absurd (bad input).
 _MIN_QUAT_NORM = 1e-6
+_ABSURD = ABSURD["value"]
 _FLOATS = {"float32", "float64"}
 _INTS = {"int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64", "byte", "char"}
 # TOPIC[:FIELD][@ID_FIELD=IDS]; ROS names cannot contain ':', '@' or '='.
 _SPEC = re.compile(r"^(?P<topic>[^:@=\s]+)(?::(?P<field>[^@]*))?(?:@(?P<idf>[^=]+)=(?P<ids>.*))?$")
-_BODY = re.compile(r"^(base|seg[1-9][0-9]*)$")
-_MARKER = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
 
 class RosbagError(RecordingError):
@@ -173,9 +185,9 @@ def parse_named_spec(text: str, kind: Kind) -> StreamSpec:
     name = name.strip()
     if not sep or not rest:
         raise RosbagError(f"{what} {text!r}: expected NAME=TOPIC[:FIELD][@ID_FIELD=ID]")
-    if kind == "body" and not _BODY.match(name):
+    if kind == "body" and not MC_BODY.match(name):
         raise RosbagError(f"{what} {text!r}: the body must be base or seg1, seg2, ...")
-    if kind == "marker" and (not _MARKER.match(name) or _BODY.match(name)):
+    if kind == "marker" and (not MC_MARKER.match(name) or MC_BODY.match(name)):
         raise RosbagError(
             f"{what} {text!r}: the name must be a word other than base and segN "
             "(its columns are mc_NAME_x, y, z)"
@@ -646,10 +658,55 @@ def _open_reader(bags: Sequence[Path], msg_defs: Mapping[str, str] | None) -> tu
     try:
         reader = AnyReader(list(bags), default_typestore=fallback)
         reader.open()
-    except (AnyReaderError, OSError, KeyError, ValueError) as e:
-        where = str(bags[0]) if len(bags) == 1 else f"{bags[0]} (+{len(bags) - 1})"
-        raise RosbagError(f"{where}: cannot read as a ROS bag ({_one_line(e)})") from None
+    except Exception as e:  # rosbags' and its storage libraries' own types: see _read_messages
+        raise RosbagError(f"{_where(bags)}: cannot read as a ROS bag ({_one_line(e)})") from e
     return reader, fallback
+
+
+def _where(bags: Sequence[Path]) -> str:
+    return str(bags[0]) if len(bags) == 1 else f"{bags[0]} (+{len(bags) - 1})"
+
+
+def _bag_of(conn: Any, bags: Sequence[Path]) -> str:
+    """The bag (file or ROS 2 folder) a connection comes from, for messages."""
+    path = getattr(conn.owner, "path", None)
+    return str(path) if path is not None else _where(bags)
+
+
+def _read_messages(
+    reader: AnyReader, conns: Sequence[Any], bags: Sequence[Path]
+) -> Iterator[tuple[Any, int, bytes]]:
+    """``reader.messages(conns)``, every message of a damaged bag an error, never a silent end.
+
+    A damaged bag fails inside rosbags in many ways (its ReaderError, apsw.CorruptError from
+    sqlite, OverflowError, UnicodeDecodeError, AssertionError from a corrupt MCAP record...):
+    whatever rosbags raises while reading is the bag's fault and becomes one line naming it.
+    Corruption can also end a stream early without any error (an MCAP record whose length or
+    channel was hit is skipped): each connection's messages are counted against the count the
+    bag's own index or summary gives (``Connection.msgcount``).
+    """
+    read: dict[tuple[int, int], int] = {}
+    messages = reader.messages(connections=conns)
+    while True:
+        try:
+            item = next(messages)
+        except StopIteration:
+            break
+        except Exception as e:  # only rosbags' code runs in next(): see the docstring
+            raise RosbagError(
+                f"{_where(bags)}: damaged bag, reading stopped after {sum(read.values())} "
+                f"message(s) ({type(e).__name__}: {_one_line(e)})"
+            ) from e
+        key = (id(item[0].owner), item[0].id)
+        read[key] = read.get(key, 0) + 1
+        yield item
+    for conn in conns:
+        got = read.get((id(conn.owner), conn.id), 0)
+        if got != conn.msgcount:
+            raise RosbagError(
+                f"{_bag_of(conn, bags)}: damaged or truncated bag: topic {conn.topic} has "
+                f"{got} readable message(s) of the {conn.msgcount} its index lists"
+            )
 
 
 def _one_line(e: BaseException) -> str:
@@ -759,8 +816,8 @@ def _add(acc: _Acc, msg: Any, ns: int, k: int, sel: str, skip_bad: bool) -> None
     where = f"{acc.spec.topic} message {k}{sel} at {format_ros_time(ns)}"
     if acc.spec.kind == "marker":
         p = (float(v.x), float(v.y), float(v.z))
-        if not all(math.isfinite(a) for a in p):
-            acc.invalid.append(f"{where}: non-finite position")
+        if not all(math.isfinite(a) and abs(a) < _ABSURD for a in p):
+            acc.invalid.append(f"{where}: non-finite or absurd position")
             p = (math.nan,) * 3
         acc.ns.append(ns)
         acc.p.append(p)
@@ -772,14 +829,13 @@ def _add(acc: _Acc, msg: Any, ns: int, k: int, sel: str, skip_bad: bool) -> None
         rot, p = v, (0.0, 0.0, 0.0)
     # ROS order (x, y, z, w) -> the project's (w, x, y, z), here and nowhere else.
     q = (float(rot.w), float(rot.x), float(rot.y), float(rot.z))
-    norm = math.sqrt(sum(a * a for a in q))
     problem = None
-    if not math.isfinite(norm):
-        problem = f"non-finite quaternion (x, y, z, w) = ({q[1]}, {q[2]}, {q[3]}, {q[0]})"
-    elif norm < _MIN_QUAT_NORM:
+    if not all(math.isfinite(a) and abs(a) < _ABSURD for a in q):
+        problem = f"non-finite or absurd quaternion (x, y, z, w) = {q[1:] + q[:1]}"
+    elif (norm := math.sqrt(sum(a * a for a in q))) < _MIN_QUAT_NORM:
         problem = "zero quaternion"
-    elif acc.spec.kind == "body" and not all(math.isfinite(a) for a in p):
-        problem = "non-finite position"
+    elif acc.spec.kind == "body" and not all(math.isfinite(a) and abs(a) < _ABSURD for a in p):
+        problem = "non-finite or absurd position"
     if problem is not None:
         if acc.spec.kind == "imu":
             cov = getattr(msg, "orientation_covariance", None)
@@ -846,16 +902,16 @@ def read_tracks(
     try:
         plans, accs, notes = _plan(reader, fallback, specs, stamp)
         conns = [c for c in reader.connections if c.topic in plans]
-        for conn, recv_ns, raw in reader.messages(connections=conns):
+        for conn, recv_ns, raw in _read_messages(reader, conns, paths):
             plan = plans[conn.topic]
             plan.count += 1
             try:
                 msg = reader.deserialize(raw, conn.msgtype)
             except Exception as e:  # corrupt data: rosbags raises several types
                 raise RosbagError(
-                    f"{conn.topic} message {plan.count}: cannot decode {conn.msgtype} "
-                    f"({_one_line(e)})"
-                ) from None
+                    f"{_bag_of(conn, paths)}: {conn.topic} message {plan.count}: cannot decode "
+                    f"{conn.msgtype} ({_one_line(e)})"
+                ) from e
             header = plan.header(msg) if plan.header is not None else None
             if plan.use_header:
                 ns = int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
@@ -1042,6 +1098,7 @@ def import_rosbag(
     ignore_unmapped: bool = False,
     max_gap: float | None = None,
     msg_defs: Mapping[str, str] | None = None,
+    force: bool = False,
 ) -> ImportResult:
     """Read streams from ROS bag(s), resample them at ``meta.rate_hz`` and write a recording.
 
@@ -1050,12 +1107,15 @@ def import_rosbag(
     bags, specs, stamp, skip_bad, ignore_unmapped, msg_defs
         As for :func:`read_tracks`; ``specs`` has one IMU per segment of ``meta``.
     out_dir : path
-        Recording folder to write (``meta.json``, ``frames.csv``).
+        Recording folder to write (``meta.json``, ``frames.csv``); an existing non-empty one is
+        refused unless ``force``, and it may not be one of the bags.
     meta : Meta
         Geometry, rate and calibration windows (:func:`build_meta`); ``extra["source"]`` is set
         to the bag(s), ``t0_ros`` (s) and ``t0_ros_ns``, the stamp source and the streams.
     max_gap : float, optional
         See :func:`resample_tracks`.
+    force : bool
+        Replace the files of an existing recording in ``out_dir``.
 
     Returns
     -------
@@ -1063,6 +1123,7 @@ def import_rosbag(
         The recording loads with :func:`~pcc_estimation.recording.read_recording` (with
         ``skip_bad=True`` if some IMU frames are blank).
     """
+    check_output(out_dir, force=force, writes=RECORDING_FILES, inputs=bags)  # before reading
     imus = [s for s in specs if s.kind == "imu"]
     if len(imus) != meta.robot.n:
         raise RosbagError(f"{len(imus)} IMU stream(s) for {meta.robot.n} segment(s)")
@@ -1116,5 +1177,5 @@ def import_rosbag(
     )
     # Validate before writing, so a bad import leaves no folder behind.
     Recording.from_frames(meta, frames, skip_bad=True, source=str(Path(out_dir) / "frames.csv"))
-    path = write_recording(out_dir, meta, frames)
+    path = write_recording(out_dir, meta, frames, force=force)
     return ImportResult(path, meta, frames, t0_ns, tracks, notes, blank)

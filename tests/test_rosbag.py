@@ -68,7 +68,7 @@ def _message(ts, s: Stream, j: int):
     vec = T["geometry_msgs/msg/Vector3"]
     if s.msgtype == "sensor_msgs/msg/Imu":
         cov = np.zeros(9)
-        if s.q_xyzw is not None and np.linalg.norm(s.q_xyzw[j]) == 0:
+        if s.q_xyzw is not None and not np.any(s.q_xyzw[j]):
             cov[0] = -1.0  # how drivers say "no orientation"
         zero = vec(x=0.0, y=0.0, z=0.0)
         return T[s.msgtype](
@@ -330,11 +330,12 @@ def test_receive_time_and_headerless_messages(tmp_path, rng):
     np.testing.assert_array_equal(tracks[0].stamp_ns, np.sort(sc["/imu_base"].recv))
 
 
-@pytest.mark.parametrize("value", ["zero", "nan"])
+@pytest.mark.parametrize("value", ["zero", "nan", "1e308"])
 def test_bad_quaternion_is_one_line_or_skipped(tmp_path, rng, value):
     sc = _scenario(rng)
     j = 17  # frame 17 of IMU 1: on the grid, inside the common range
-    sc["/imu_base"].q_xyzw[j] = [0.0, 0.0, 0.0, 0.0] if value == "zero" else [np.nan, 0, 0, 1]
+    bad = {"zero": [0.0, 0.0, 0.0, 0.0], "nan": [np.nan, 0, 0, 1], "1e308": [1e308, 0, 0, 1]}
+    sc["/imu_base"].q_xyzw[j] = bad[value]
     bag = _write_bag(tmp_path / "run", "ros2-mcap", sc)
     stamp = int(sc["/imu_base"].stamps[j])
     sec, nsec = divmod(stamp, 1_000_000_000)
@@ -343,7 +344,7 @@ def test_bad_quaternion_is_one_line_or_skipped(tmp_path, rng, value):
     msg = str(e.value)
     assert "\n" not in msg
     assert msg.startswith(f"/imu_base message {j + 1} at {sec}.{nsec:09d} s: ")
-    assert ("zero quaternion" if value == "zero" else "non-finite quaternion") in msg
+    assert ("zero quaternion" if value == "zero" else "non-finite or absurd quaternion") in msg
     assert ("orientation_covariance[0] = -1" in msg) == (value == "zero")
     assert msg.endswith("--skip-bad skips such messages")
     assert not (tmp_path / "rec").exists()
@@ -537,6 +538,18 @@ def test_cli_import_then_reprocess(tmp_path, rng, capsys):
     listing = capsys.readouterr().out
     assert "/imus  pcc_msgs/msg/ImuSample  125 messages" in listing
 
+    # the recording written above is never overwritten ...
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"pcc: error: {out}: exists and is not empty; choose a new folder or pass --force"
+    ]
+    # ... unless asked to
+    assert main([*argv, "--force"]) == 0
+    capsys.readouterr()
+
+    argv[argv.index("--out") + 1] = str(tmp_path / "rec2")
     assert main([*argv, "--imu", "/nope", "--imu", "/imus@sensor_id=5,3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("pcc: error: IMU 1 (/nope): no topic /nope")
+    assert not (tmp_path / "rec2").exists()  # a failed import leaves no folder

@@ -14,6 +14,7 @@ from typing import Any
 
 import serial
 
+from ..errors import PccError
 from .imu_protocol import FrameDecoder, ImuFrame
 
 __all__ = ["DeviceError", "DeviceStalled", "DeviceDisconnected", "ImuStream", "imu_count_error"]
@@ -23,7 +24,7 @@ __all__ = ["DeviceError", "DeviceStalled", "DeviceDisconnected", "ImuStream", "i
 _OTHER_COUNT_FRAMES = 3
 
 
-class DeviceError(RuntimeError):
+class DeviceError(PccError, RuntimeError):
     """A device problem; ``str()`` is one line naming the port."""
 
 

@@ -111,7 +111,7 @@ def make_estimator(name: str, **params: Any) -> Estimator:
         For an unknown name; :class:`ParameterError` for a bad parameter.
     """
     if name not in ESTIMATORS:
-        raise ValueError(f"unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
+        raise ParameterError(f"unknown estimator {name!r} (choose from {', '.join(ESTIMATORS)})")
     return ESTIMATORS[name](parse_params(name, params))
 
 

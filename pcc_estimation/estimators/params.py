@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import PccError
+
 __all__ = [
     "ParamSpec",
     "ParameterError",
@@ -37,8 +39,9 @@ _TRUE = ("1", "true", "yes", "on")
 _FALSE = ("0", "false", "no", "off")
 
 
-class ParameterError(ValueError):
-    """An estimator parameter outside its declared type or range (one line)."""
+class ParameterError(PccError, ValueError):
+    """An estimator parameter outside its declared type or range, or an unknown estimator or
+    parameter (one line)."""
 
 
 @dataclass(frozen=True)
