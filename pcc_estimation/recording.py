@@ -70,6 +70,7 @@ _MIN_QUAT_NORM = 1e-6
 #: in seconds since 1970 is 1.8e9) and ``"value"`` (everything else: quaternion components, m,
 #: rad, rad/s, m/s^2, uT, Hz; squares stay far from overflow). Beyond it a value is bad input.
 ABSURD = {"time": 1e10, "value": 1e6}
+_IMU_QUAT = re.compile(r"^imu\d+_q[wxyz]$")
 # The frames.csv columns the project reads (recording-format.md's table); others pass through.
 _READ_COLUMNS = re.compile(
     r"^(t|imu\d+_[qgam][wxyz]|mc_\w+_(?:[xyz]|q[wxyz])|gt_\w+|target_\w+|tendon\d+_length)$"
@@ -645,6 +646,8 @@ def _validate(meta: Meta, raw: pd.DataFrame, skip_bad: bool, source: str) -> Rec
             for r in wrong:
                 issues.append((int(r), c, f"not a number ({str(col.iloc[r])[:40]!r})"))
             frames[c] = col = num.astype(float)
+        if _IMU_QUAT.match(c):
+            continue  # a report is judged whole, by quaternion_faults, as the live loop does
         kind = "time" if c == "t" else "value"
         values = col.to_numpy(float)
         for r in np.flatnonzero(absurd(values, kind)):
@@ -659,15 +662,15 @@ def _validate(meta: Meta, raw: pd.DataFrame, skip_bad: bool, source: str) -> Rec
     quat = np.empty((len(frames), n, 4))
     for i in range(1, n + 1):
         cols = imu_columns(i)
-        qi = frames[cols].to_numpy(float, copy=True)
-        qi[absurd(qi)] = np.nan  # marked bad above; kept out of the arithmetic (no overflow)
+        qi = frames[cols].to_numpy(float)
         faults = quaternion_faults(qi)
         for r in np.flatnonzero(faults):
             if faults[r] == 1:
                 col = cols[int(np.flatnonzero(~np.isfinite(qi[r]))[0])]
                 mark(np.array([r]), col, lambda _r: "NaN or empty quaternion component")
-            else:
-                mark(np.array([r]), cols[0], lambda _r, f=faults[r]: QUAT_FAULTS[f])
+            else:  # zero: the report as a whole; absurd: its largest component
+                col = cols[int(np.argmax(np.abs(qi[r])))] if faults[r] == 3 else cols[0]
+                mark(np.array([r]), col, lambda _r, f=faults[r]: QUAT_FAULTS[f])
         qi = np.where(faults[:, None] == 0, qi, np.nan)
         quat[:, i - 1] = qi / np.linalg.norm(qi, axis=1)[:, None]
     # Strictly increasing time over the rows kept so far.

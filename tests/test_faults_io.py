@@ -484,7 +484,9 @@ def test_an_absurd_cell_is_bad_input_by_row_and_column(rec, column, tmp_path, ca
     argv = ["reprocess", rec, "--estimator", "closed-form", "--out", est]
     rc, err, _ = _pcc(argv, capsys)
     assert rc == 2
-    _one_line(err, f"{rec / 'frames.csv'}: row 51 (line 52), column {column}: absurd value 1e+308")
+    # an IMU report is judged whole, as the live loop judges it (recording.quaternion_faults)
+    what = "absurd quaternion (norm > 1e6)" if column.startswith("imu") else "absurd value 1e+308"
+    _one_line(err, f"{rec / 'frames.csv'}: row 51 (line 52), column {column}: {what}")
     rc, err, _ = _pcc([*argv, "--skip-bad"], capsys)
     assert rc == 0
     assert len(err) == 1 and err[0].startswith(f"pcc: skipped 1 bad row(s) of 121 in {rec}")
