@@ -94,7 +94,12 @@ def _steady(out: str) -> float:
 
 @pytest.mark.parametrize(("estimator", "closes"), [("smoother", True), ("open-loop", False)])
 def test_pcc_control_through_the_drivers(tmp_path, capsys, estimator, closes):
-    """Real time: emulated IMU board and Dynamixel bus on ptys, the real drivers, a load."""
+    """Real time: emulated IMU board and Dynamixel bus on ptys, the real drivers, a load.
+
+    At 10 Hz, not the default 20: the loop closes in real time, and on a loaded machine the
+    smoother at 20 Hz (and its catch-up of the calibration window just when the target starts)
+    can fall behind by up to a second, which delays the feedback enough to make the loop ring
+    (measured: steady error 0.7-16 deg with two CPU hogs on two cores, 0.2-0.4 deg at 10 Hz)."""
     from pcc_estimation.cli import main
     from pcc_estimation.recording import read_recording
 
@@ -107,6 +112,8 @@ def test_pcc_control_through_the_drivers(tmp_path, capsys, estimator, closes):
         "0",
         "--hold",
         "4",
+        "--rate",
+        "10",
         "--load",
         "6",
         "--estimator",

@@ -4,17 +4,30 @@ It implements the packet format (header ``FF FF FD 00``, ID, length, instruction
 byte stuffing, CRC-16 poly 0x8005), PING, READ, WRITE, SYNC READ and SYNC WRITE, status packets
 with error bytes (access error when the operating mode is written with torque on, data range
 for bad addresses, CRC error), and motors whose present position moves toward the goal at the
-profile velocity while torque is on. ``silent`` IDs never answer (a motor that is off or
-unplugged).
+profile velocity while torque is on. Faults: ``silent`` IDs never answer (a motor that is off or
+unplugged), ``silent_after`` IDs stop answering that many seconds after the bus starts (a cable
+pulled mid-run), and :meth:`EmulatedDynamixelBus.hardware_fault` puts a motor in the XM430's
+shutdown (torque off, the alert bit in every status packet, the cause in Hardware Error Status);
+``lose_answers`` drops that many of the next status packets (the instructions are carried out:
+noise on the line, or a host too slow to read them in time).
+
+Motor time is the monotonic clock, read when a request is served: a host too busy to serve the
+bus promptly delays answers (the driver retries), never the motion. With ``state_file`` the bus
+rewrites that JSON file (atomically) whenever a torque enable changes and when it stops:
+``{"torque": {"1": false, ...}, "silent": [...]}``; another process (a test) can then see which
+motors were left torqued, however the driving process ended.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import select
 import struct
 import threading
 import time
+from collections.abc import Mapping
+from pathlib import Path
 
 from .crc import crc16
 from .emulators import PtyDevice
@@ -25,6 +38,7 @@ HEADER = b"\xff\xff\xfd\x00"
 INST_PING, INST_READ, INST_WRITE, INST_STATUS = 0x01, 0x02, 0x03, 0x55
 INST_SYNC_READ, INST_SYNC_WRITE = 0x82, 0x83
 ERR_INSTRUCTION, ERR_CRC, ERR_DATA_RANGE, ERR_ACCESS = 0x02, 0x03, 0x04, 0x07
+ERR_ALERT = 0x80  # status error bit: Hardware Error Status is not zero
 
 
 class XM430:
@@ -34,6 +48,7 @@ class XM430:
     MODEL_NUMBER = 0  # 2 bytes
     OPERATING_MODE = 11  # 1 byte: 3 position, 4 extended position
     TORQUE_ENABLE = 64  # 1 byte
+    HARDWARE_ERROR_STATUS = 70  # 1 byte: bit 0 voltage, 2 heat, 3 encoder, 4 shock, 5 overload
     PROFILE_ACCELERATION = 108  # 4 bytes
     PROFILE_VELOCITY = 112  # 4 bytes, 0.229 rpm per unit
     GOAL_POSITION = 116  # 4 bytes, signed ticks (4096 per turn)
@@ -73,6 +88,10 @@ class _Motor:
         self._pos += max(-step, min(step, goal - self._pos))
         struct.pack_into("<i", self.table, XM430.PRESENT_POSITION, int(round(self._pos)))
 
+    @property
+    def alert(self) -> int:
+        return ERR_ALERT if self.table[XM430.HARDWARE_ERROR_STATUS] else 0
+
     def read(self, addr: int, length: int) -> bytes:
         self._advance()
         return bytes(self.table[addr : addr + length])
@@ -84,37 +103,111 @@ class _Motor:
         if addr <= XM430.OPERATING_MODE < addr + len(data) and self.table[XM430.TORQUE_ENABLE]:
             return ERR_ACCESS  # EEPROM area is locked while torque is on
         self.table[addr : addr + len(data)] = data
+        if self.alert:  # in shutdown torque stays off until a reboot
+            self.table[XM430.TORQUE_ENABLE] = 0
         return 0
+
+    def shutdown(self, bits: int) -> None:
+        self._advance()
+        self.table[XM430.HARDWARE_ERROR_STATUS] |= bits
+        self.table[XM430.TORQUE_ENABLE] = 0
 
 
 class EmulatedDynamixelBus(PtyDevice):
-    """Motors with the given IDs behind a pty; serve requests in a background thread."""
+    """Motors with the given IDs behind a pty; serve requests in a background thread.
 
-    def __init__(self, ids: list[int], silent: tuple[int, ...] = ()) -> None:
+    Parameters
+    ----------
+    ids : list of int
+    silent : tuple of int
+        IDs that never answer.
+    silent_after : mapping of int to float, optional
+        ID -> seconds after the bus starts from which that motor no longer answers (it keeps
+        its torque, as a powered motor whose cable came off does).
+    state_file : str or Path, optional
+        JSON file of every motor's torque enable, rewritten when one changes and on
+        :meth:`stop` (see the module docstring).
+    """
+
+    def __init__(
+        self,
+        ids: list[int],
+        silent: tuple[int, ...] = (),
+        silent_after: Mapping[int, float] | None = None,
+        state_file: str | Path | None = None,
+    ) -> None:
         super().__init__()
         self.motors = {i: _Motor() for i in ids}
         self.silent = set(silent)
+        self.lose_answers = 0  # status packets still to drop (set it to inject a fault)
         self.packets: list[tuple[int, int]] = []  # (id, instruction) of every request seen
+        self.state_file = None if state_file is None else Path(state_file)
+        self._lock = threading.RLock()  # motors are read by the plant's thread too
         self._buf = bytearray()
         self._stop = threading.Event()
+        t0 = time.monotonic()
+        self._silent_at = {int(i): t0 + float(s) for i, s in (silent_after or {}).items()}
+        self._torque_seen = self._torques()
+        self._save_state()
         self._thread = threading.Thread(target=self._serve, daemon=True)
         self._thread.start()
 
     def position(self, motor_id: int) -> int:
         """Present position of a motor, ticks."""
-        return struct.unpack("<i", self.motors[motor_id].read(XM430.PRESENT_POSITION, 4))[0]
+        with self._lock:
+            raw = self.motors[motor_id].read(XM430.PRESENT_POSITION, 4)
+        return struct.unpack("<i", raw)[0]
 
     def torque(self, motor_id: int) -> bool:
         """Torque enable of a motor."""
-        return bool(self.motors[motor_id].read(XM430.TORQUE_ENABLE, 1)[0])
+        with self._lock:
+            return bool(self.motors[motor_id].read(XM430.TORQUE_ENABLE, 1)[0])
+
+    def hardware_fault(self, motor_id: int, bits: int) -> None:
+        """Put a motor in shutdown with these Hardware Error Status bits (e.g. 0x20 overload)."""
+        with self._lock:
+            self.motors[motor_id].shutdown(bits)
+        self._torque_changed()
+
+    def is_silent(self, motor_id: int) -> bool:
+        """Whether the motor does not answer (now)."""
+        at = self._silent_at.get(motor_id)
+        return motor_id in self.silent or (at is not None and time.monotonic() >= at)
 
     def stop(self) -> None:
         """Stop serving and close the bus."""
         self._stop.set()
         self._thread.join(2.0)
         self.disconnect()
+        self._save_state()
+
+    def _torques(self) -> dict[int, bool]:
+        with self._lock:
+            return {i: bool(m.table[XM430.TORQUE_ENABLE]) for i, m in self.motors.items()}
+
+    def _torque_changed(self) -> None:
+        now = self._torques()
+        if now != self._torque_seen:
+            self._torque_seen = now
+            self._save_state()
+
+    def _save_state(self) -> None:
+        if self.state_file is None:
+            return
+        state = {
+            "torque": {str(i): on for i, on in self._torques().items()},
+            "silent": sorted(i for i in self.motors if self.is_silent(i)),
+        }
+        tmp = self.state_file.with_name(self.state_file.name + ".tmp")
+        tmp.write_text(json.dumps(state) + "\n")
+        os.replace(tmp, self.state_file)
 
     def _status(self, motor_id: int, error: int, params: bytes = b"") -> None:
+        self._torque_changed()  # before the answer: once the driver has it, the file is current
+        if self.lose_answers > 0:
+            self.lose_answers -= 1
+            return
+        error |= self.motors[motor_id].alert
         body = bytes([motor_id]) + struct.pack("<H", len(_stuff(params)) + 4)
         pkt = HEADER + body + bytes([INST_STATUS, error]) + _stuff(params)
         self.write(pkt + struct.pack("<H", dxl_crc(pkt)))
@@ -125,10 +218,12 @@ class EmulatedDynamixelBus(PtyDevice):
                 ready, _, _ = select.select([self._master], [], [], 0.02)
                 if ready:
                     self._buf += os.read(self._master, 4096)
-            except OSError:
+                while True:
+                    with self._lock:
+                        if not self._handle_one():
+                            break
+            except OSError:  # the driver's end closed, or stop() closed ours
                 return
-            while self._handle_one():
-                pass
 
     def _handle_one(self) -> bool:
         buf = self._buf
@@ -151,23 +246,24 @@ class EmulatedDynamixelBus(PtyDevice):
         crc = struct.unpack_from("<H", pkt, total - 2)[0]
         params = _unstuff(pkt[8 : total - 2])
         if dxl_crc(pkt[:-2]) != crc:
-            if motor_id in self.motors and motor_id not in self.silent:
+            if motor_id in self.motors and not self.is_silent(motor_id):
                 self._status(motor_id, ERR_CRC)
             return True
         if inst == INST_SYNC_WRITE:
             addr, size = struct.unpack_from("<HH", params, 0)
             for k in range(4, len(params), 1 + size):
                 mid = params[k]
-                if mid in self.motors and mid not in self.silent:
+                if mid in self.motors and not self.is_silent(mid):
                     self.motors[mid].write(addr, params[k + 1 : k + 1 + size])
+            self._torque_changed()
             return True
         if inst == INST_SYNC_READ:
             addr, size = struct.unpack_from("<HH", params, 0)
             for mid in params[4:]:
-                if mid in self.motors and mid not in self.silent:
+                if mid in self.motors and not self.is_silent(mid):
                     self._status(mid, 0, self.motors[mid].read(addr, size))
             return True
-        if motor_id not in self.motors or motor_id in self.silent:
+        if motor_id not in self.motors or self.is_silent(motor_id):
             return True
         motor = self.motors[motor_id]
         if inst == INST_PING:
