@@ -7,7 +7,9 @@ the traceback instead).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
 import textwrap
 import time
@@ -362,14 +364,66 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Environment variable naming a file where the emulated Dynamixel bus of ``--sim`` keeps every
+#: motor's torque state (``EmulatedDynamixelBus``'s ``state_file``), for tests and scripts.
+SIM_BUS_STATE_ENV = "PCC_SIM_BUS_STATE"
+#: Largest bend of a segment the tendon soft limits allow by default, deg (``--max-bend``).
+DEFAULT_MAX_BEND_DEG = 90.0
+
+
+def _max_bend(args: argparse.Namespace) -> float:
+    value = args.max_bend
+    if not 0.0 < value <= 180.0:  # NaN too
+        raise CliError(f"--max-bend {value}: must be in (0, 180] deg")
+    return float(value)
+
+
+def _motor_ids(text: str) -> list[int]:
+    try:
+        ids = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise CliError(f"--motor-ids {text!r}: expected comma-separated integers") from None
+    if len(set(ids)) != len(ids) or not all(0 <= i <= 252 for i in ids):
+        raise CliError(f"--motor-ids {text!r}: distinct Dynamixel IDs 0..252 expected")
+    return ids
+
+
+def _tendon_limits(
+    robot, n_motors: int, zero: np.ndarray, max_bend_deg: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Soft limits of motor j's tendon (column ``tendon{j}_length``), m: its zero (straight)
+    length +- ``r * max_bend``, the most a bend of ``max_bend_deg`` changes a tendon at radius r
+    (conventions.md, "Tendons"); r as meta.json declares it, else the controller's default."""
+    from .control import DEFAULT_TENDON_RADIUS
+
+    declared = {t.column: t.radius for seg in robot.segments for t in seg.tendons}
+    radius = np.array(
+        [declared.get(f"tendon{j}_length") or DEFAULT_TENDON_RADIUS for j in range(1, n_motors + 1)]
+    )
+    travel = radius * np.radians(max_bend_deg)
+    zero = np.asarray(zero, dtype=float)
+    return zero - travel, zero + travel
+
+
+def _limited(lo: np.ndarray, hi: np.ndarray):
+    """Controller parameters that saturate the commands at the soft limits (the driver refuses
+    anything beyond them, and stops the run)."""
+    from .control import ControllerParams
+
+    return ControllerParams(min_length=lo, max_length=hi)
+
+
 def cmd_live(args: argparse.Namespace) -> int:
     from .drivers.imu import ImuStream
     from .live import run_live
 
     est = _estimator(args.estimator, _parse_kv(args.param))
     report = None if args.quiet else print
-    motors = bus = board = view = None
-    try:
+    motors = board = view = None
+    max_bend = _max_bend(args)
+    # Leaving this block in any way (end, exception, signal) closes, last opened first: the
+    # view, the motors (torque off) before their bus, the board.
+    with contextlib.ExitStack() as stack:
         if args.sim:
             from dataclasses import replace
 
@@ -395,14 +449,21 @@ def cmd_live(args: argparse.Namespace) -> int:
                     for s in "gam"
                 )
             board = EmulatedImuBoard(rec.quat_wxyz, rate_hz=sc.rate_hz, raw=raw)
+            stack.callback(board.stop)
             print(f"simulated robot {sc.name!r} behind an emulated IMU board on {board.port}")
             if args.sim_motors:
                 from .drivers.dynamixel_bus import EmulatedDynamixelBus
                 from .drivers.motors import TendonMotors
 
                 ids = list(range(1, 3 * rec.n + 1))
-                bus = EmulatedDynamixelBus(ids)
-                motors = TendonMotors(bus.port, ids, spool_radius=args.spool_radius)
+                bus = EmulatedDynamixelBus(ids, state_file=os.environ.get(SIM_BUS_STATE_ENV))
+                stack.callback(bus.stop)
+                lo, hi = _tendon_limits(rec.robot, len(ids), np.zeros(len(ids)), max_bend)
+                motors = stack.enter_context(
+                    TendonMotors(
+                        bus.port, ids, spool_radius=args.spool_radius, min_length=lo, max_length=hi
+                    )
+                )
                 print(f"emulated tendon motors {ids} on {bus.port}")
             port, robot, rate, cal_s, name = (
                 board.port,
@@ -422,8 +483,17 @@ def cmd_live(args: argparse.Namespace) -> int:
 
                 if not args.motor_ids:
                     raise CliError("--motor-port needs --motor-ids ID,ID,...")
-                ids = [int(x) for x in args.motor_ids.split(",")]
-                motors = TendonMotors(args.motor_port, ids, spool_radius=args.spool_radius)
+                ids = _motor_ids(args.motor_ids)
+                lo, hi = _tendon_limits(meta.robot, len(ids), np.zeros(len(ids)), max_bend)
+                motors = stack.enter_context(
+                    TendonMotors(
+                        args.motor_port,
+                        ids,
+                        spool_radius=args.spool_radius,
+                        min_length=lo,
+                        max_length=hi,
+                    )
+                )
             port, robot, rate, cal_s, name = (
                 args.imu_port,
                 meta.robot,
@@ -435,6 +505,7 @@ def cmd_live(args: argparse.Namespace) -> int:
             from .viewer import ShapeView
 
             view = ShapeView(robot.lengths, robot.R_W_0, png=args.view_png)
+            stack.callback(view.close)
         with ImuStream(port, args.baud, n_imus=robot.n, stall_timeout=2.0) as stream:
             if args.raw and not args.sim:
                 stream.send(b"r")  # firmware command: AMG (raw) mode
@@ -454,15 +525,6 @@ def cmd_live(args: argparse.Namespace) -> int:
                 motors=motors,
                 view=view,
             )
-    finally:
-        if view is not None:
-            view.close()
-        if board is not None:
-            board.stop()
-        if motors is not None:
-            motors.close()
-        if bus is not None:
-            bus.stop()
     print(stats.summary())
     if args.record:
         print(f"recording and estimates.csv in {args.record}")
@@ -607,6 +669,15 @@ def cmd_control(args: argparse.Namespace) -> int:
         (2.0 + k * args.hold, np.radians(np.array(vals[k * per : (k + 1) * per])).reshape(n, 2))
         for k in range(len(vals) // per)
     ]
+    max_bend = _max_bend(args)
+    for k, (_, qt) in enumerate(targets):
+        bend = np.degrees(np.linalg.norm(qt, axis=1))
+        if not np.all(bend <= max_bend):  # NaN too
+            i = int(np.argmax(~(bend <= max_bend)))
+            raise CliError(
+                f"--target {k + 1}: segment {i + 1} bends {bend[i]:.1f} deg, beyond --max-bend "
+                f"{max_bend:g} deg"
+            )
     tendons = tuple(
         TendonSpec(f"tendon{3 * i + j + 1}_length", a, 0.03)
         for i in range(n)
@@ -658,18 +729,24 @@ def _control_on_hardware(args, robot, targets, est, open_loop) -> int:
 
     tendon_map = TendonMap.from_robot(robot)
     straight = tendon_map.tendon_lengths(np.zeros((robot.n, 2)))
-    ids = [int(x) for x in args.motor_ids.split(",")]
+    ids = _motor_ids(args.motor_ids)
     if len(ids) != tendon_map.m:
         raise CliError(f"--motor-ids lists {len(ids)} motors, the robot has {tendon_map.m} tendons")
     duration = 2.0 + args.hold * len(targets)
+    lo, hi = _tendon_limits(robot, len(ids), straight, _max_bend(args))
     # The robot must be straight when this starts: that pose is the zero of every tendon.
     with (
         TendonMotors(
-            args.motor_port, ids, spool_radius=args.spool_radius, zero_length=straight
+            args.motor_port,
+            ids,
+            spool_radius=args.spool_radius,
+            zero_length=straight,
+            min_length=lo,
+            max_length=hi,
         ) as motors,
         ImuStream(args.imu_port, args.baud, n_imus=robot.n) as stream,
     ):
-        loop = ShapeLoop(motors, tendon_map, targets, open_loop=open_loop)
+        loop = ShapeLoop(motors, tendon_map, targets, _limited(lo, hi), open_loop=open_loop)
         stats = run_live(
             stream,
             est,
@@ -702,23 +779,32 @@ def _control_on_devices(args, robot, targets, plant, est, open_loop):
     n = robot.n
     duration = 2.0 + args.hold * len(targets)
     ids = list(range(1, 3 * n + 1))
-    bus = EmulatedDynamixelBus(ids)
-    device_plant = DevicePlant(robot, bus, ids, args.spool_radius, args.rate, plant)
-    frames = int((duration + 2.0) * args.rate)
-    board = EmulatedImuBoard(np.zeros((frames, n, 4)), rate_hz=args.rate, source=device_plant)
-    motors = None
-    try:
-        motors = TendonMotors(
-            bus.port,
-            ids,
-            spool_radius=args.spool_radius,
-            zero_length=device_plant.straight,
-            profile_velocity=0,
+    # Closed last to first: the motors (torque off) before their bus, and the board.
+    with contextlib.ExitStack() as stack:
+        bus = EmulatedDynamixelBus(ids, state_file=os.environ.get(SIM_BUS_STATE_ENV))
+        stack.callback(bus.stop)
+        device_plant = DevicePlant(robot, bus, ids, args.spool_radius, args.rate, plant)
+        frames = int((duration + 2.0) * args.rate)
+        board = EmulatedImuBoard(np.zeros((frames, n, 4)), rate_hz=args.rate, source=device_plant)
+        stack.callback(board.stop)
+        lo, hi = _tendon_limits(robot, len(ids), device_plant.straight, _max_bend(args))
+        motors = stack.enter_context(
+            TendonMotors(
+                bus.port,
+                ids,
+                spool_radius=args.spool_radius,
+                zero_length=device_plant.straight,
+                min_length=lo,
+                max_length=hi,
+                profile_velocity=0,
+            )
         )
-        loop = ShapeLoop(motors, TendonMap.from_robot(robot), targets, open_loop=open_loop)
+        print(f"simulated plant: IMU board on {board.port}, tendon motors {ids} on {bus.port}")
+        tendon_map = TendonMap.from_robot(robot)
+        loop = ShapeLoop(motors, tendon_map, targets, _limited(lo, hi), open_loop=open_loop)
         with ImuStream(board.port, n_imus=n, stall_timeout=2.0) as stream:
             board.start()
-            run_live(
+            stats = run_live(
                 stream,
                 est,
                 robot,
@@ -731,11 +817,7 @@ def _control_on_devices(args, robot, targets, plant, est, open_loop):
                 motors=motors,
                 control=loop,
             )
-    finally:
-        board.stop()
-        if motors is not None:
-            motors.close()
-        bus.stop()
+    print(stats.summary())
     t = np.array([x[0] for x in device_plant.truth])
     q_true = np.array([x[1] for x in device_plant.truth])
     drift = np.array([x[2] for x in device_plant.truth])
@@ -915,6 +997,15 @@ def build_parser() -> argparse.ArgumentParser:
     lv.add_argument("--motor-port", help="serial port of the Dynamixel tendon motors")
     lv.add_argument("--motor-ids", help="comma-separated motor IDs, in tendon order")
     lv.add_argument("--spool-radius", type=float, default=0.01, help="motor spool radius, m")
+    lv.add_argument(
+        "--max-bend",
+        type=float,
+        default=DEFAULT_MAX_BEND_DEG,
+        metavar="DEG",
+        help="tendon soft limits: each motor's tendon within the travel a bend of DEG per segment "
+        "needs from its start length (radius from meta.json's tendons, else 0.03 m; "
+        "default %(default)s)",
+    )
     lv.add_argument("--view", action="store_true", help="live 3D view of the shape (a window)")
     lv.add_argument(
         "--view-png", metavar="FILE", help="the live view drawn off-screen into FILE (headless)"
@@ -1093,6 +1184,14 @@ def build_parser() -> argparse.ArgumentParser:
     ct.add_argument("--seed", type=int, default=0)
     ct.add_argument("--spool-radius", type=float, default=0.01, help="motor spool radius, m")
     ct.add_argument(
+        "--max-bend",
+        type=float,
+        default=DEFAULT_MAX_BEND_DEG,
+        metavar="DEG",
+        help="largest bend per segment, deg: targets beyond it are refused, and the tendons' "
+        "soft limits are the travel it needs from straight (default %(default)s)",
+    )
+    ct.add_argument(
         "--in-process",
         action="store_true",
         help="step plant, IMUs and controller in one loop as fast as possible, instead of in "
@@ -1113,10 +1212,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pcc`` console script."""
+    from .signals import Terminated, exit_signals_as_exceptions
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        # SIGTERM / SIGHUP unwind like Ctrl-C: every finally and with on the way out runs
+        # (motors torque off, recordings closed), then one line and 128 + the signal.
+        with exit_signals_as_exceptions():
+            return int(args.func(args) or 0)
     except (CliError, RecordingError, ValueError, OSError, RuntimeError) as e:
         if args.debug:
             raise
@@ -1126,6 +1230,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pcc: interrupted", file=sys.stderr)
         return 130
+    except Terminated as e:
+        print(f"pcc: terminated ({e})", file=sys.stderr)
+        return 128 + e.signum
 
 
 if __name__ == "__main__":  # pragma: no cover

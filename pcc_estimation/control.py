@@ -22,6 +22,8 @@ __all__ = ["TendonMap", "ControllerParams", "control_step", "target_at"]
 
 Array = NDArray[np.float64]
 _DEFAULT_ANGLES_DEG = (0.0, 120.0, 240.0)
+#: Radius of the three tendons assumed where a segment declares none, m.
+DEFAULT_TENDON_RADIUS = 0.03
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,7 +42,7 @@ class TendonMap:
     B: tuple[Array, ...]
 
     @classmethod
-    def from_robot(cls, robot: RobotSpec, radius: float = 0.03) -> TendonMap:
+    def from_robot(cls, robot: RobotSpec, radius: float = DEFAULT_TENDON_RADIUS) -> TendonMap:
         """From ``meta.json``'s tendons, or three at 0/120/240 deg and ``radius`` m where a
         segment declares none."""
         Bs = []
@@ -93,8 +95,9 @@ class ControllerParams:
 
     alpha: float = 2.0  # gain, 1/s (the seed's 2)
     max_rate: float = 0.05  # tendon speed limit, m/s
-    min_length: float | None = None  # soft limit on every tendon, m
-    max_length: float | None = None  # soft limit on every tendon, m
+    # soft limits, m: one for every tendon, or one per tendon (commands saturate there)
+    min_length: float | Array | None = None
+    max_length: float | Array | None = None
 
 
 def control_step(
