@@ -254,3 +254,43 @@ def test_signal_is_held_while_motors_are_switched_off():
         raise AssertionError("the held signal is raised when the block ends")
     assert reached and e.value.signum == signal.SIGTERM
     assert signal.getsignal(signal.SIGTERM) is previous  # handlers restored
+
+
+def test_live_on_motor_port_limits_from_the_meta_and_torque_off_at_the_end(tmp_path, capsys):
+    """The hardware path of pcc live (--imu-port, --meta, --motor-port) on ptys."""
+    from dataclasses import replace
+
+    from pcc_estimation.drivers.emulators import EmulatedImuBoard
+    from pcc_estimation.recording import TendonSpec
+    from pcc_estimation.simulate import SCENARIOS, simulate_recording
+
+    rec = simulate_recording(replace(SCENARIOS["seed-static"], duration=4.0, tendons=False))
+    seg = replace(rec.robot.segments[0], tendons=(TendonSpec("tendon1_length", 0.0, 0.02),))
+    meta = replace(rec.meta, robot=replace(rec.robot, segments=(seg, *rec.robot.segments[1:])))
+    (tmp_path / "meta.json").write_text(json.dumps(meta.to_dict()))
+    board = EmulatedImuBoard(rec.quat_wxyz, rate_hz=rec.meta.rate_hz)
+    bus = EmulatedDynamixelBus(IDS)
+    seen = []
+    original = TendonMotors.__init__
+
+    def spy(self, *args, **kw):
+        original(self, *args, **kw)
+        seen.append(self)
+
+    try:
+        board.start()
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(TendonMotors, "__init__", spy)
+            argv = ["live", "--imu-port", board.port, "--meta", str(tmp_path / "meta.json")]
+            argv += ["--motor-port", bus.port, "--motor-ids", "1,2,3", "--duration", "3"]
+            assert main([*argv, "--quiet", "--max-bend", "60"]) == 0
+        (motors,) = seen
+        travel = np.radians(60.0) * np.array([0.02, 0.03, 0.03])  # declared, default, default
+        np.testing.assert_allclose(motors.max_length, travel)
+        np.testing.assert_allclose(motors.min_length, -travel)
+        assert not any(bus.torque(i) for i in IDS)
+        assert main([*argv, "--motor-ids", "1,1,x"]) == 2
+        assert "--motor-ids '1,1,x': expected comma-separated integers" in capsys.readouterr().err
+    finally:
+        board.stop()
+        bus.stop()
