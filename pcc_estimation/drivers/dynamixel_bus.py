@@ -179,17 +179,19 @@ class EmulatedDynamixelBus(PtyDevice):
         self._stop.set()
         self._thread.join(2.0)
         self.disconnect()
-        self._save_state()
+        with self._lock:
+            self._save_state()
 
     def _torques(self) -> dict[int, bool]:
         with self._lock:
             return {i: bool(m.table[XM430.TORQUE_ENABLE]) for i, m in self.motors.items()}
 
     def _torque_changed(self) -> None:
-        now = self._torques()
-        if now != self._torque_seen:
-            self._torque_seen = now
-            self._save_state()
+        with self._lock:  # one writer of the state file at a time
+            now = self._torques()
+            if now != self._torque_seen:
+                self._torque_seen = now
+                self._save_state()
 
     def _save_state(self) -> None:
         if self.state_file is None:

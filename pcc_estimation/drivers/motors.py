@@ -294,14 +294,16 @@ class TendonMotors:
         for k, value in enumerate(lengths):
             lo = None if self.min_length is None else float(self.min_length[k])
             hi = None if self.max_length is None else float(self.max_length[k])
-            what = f"{self.port_name}: tendon {k + 1} (motor {self.ids[k]}) length {value:.4f} m"
+            shown = f"{value:.4f}" if abs(value) < 1e6 else f"{value:.4g}"
+            what = f"{self.port_name}: tendon {k + 1} (motor {self.ids[k]}) length {shown} m"
             if not math.isfinite(value):
                 raise MotorError(f"{what} is not finite")
             if (lo is not None and value < lo) or (hi is not None and value > hi):
-                raise MotorError(f"{what} is outside its soft limits [{lo}, {hi}] m")
+                limits = ", ".join("none" if v is None else f"{v:.4f}" for v in (lo, hi))
+                raise MotorError(f"{what} is outside its soft limits [{limits}] m")
             if not abs(goal[k]) <= GOAL_RANGE:
                 raise MotorError(
-                    f"{what} needs goal position {goal[k]:.0f} ticks, outside the motor's range "
+                    f"{what} needs goal position {goal[k]:.4g} ticks, outside the motor's range "
                     f"+-{GOAL_RANGE}"
                 )
         return np.round(goal).astype(np.int64)
