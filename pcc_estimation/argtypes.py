@@ -106,21 +106,19 @@ def int_at_least(low: int) -> Callable[[str], float]:
     return number(ge=low, integer=True)
 
 
-def id_list(low: int, high: int) -> Callable[[str], str]:
-    """Comma-separated distinct integer IDs in ``[low, high]`` (e.g. Dynamixel IDs 0..252).
-
-    Returns the text unchanged once checked (the commands split it themselves).
-    """
+def id_list(low: int, high: int) -> Callable[[str], list[int]]:
+    """Comma-separated distinct integer IDs in ``[low, high]`` (e.g. Dynamixel IDs 0..252), as
+    a list of int."""
     what = f"comma-separated distinct integers in [{low}, {high}]"
 
-    def convert(text: str) -> str:
+    def convert(text: str) -> list[int]:
         try:
             ids = [int(x) for x in text.split(",")]
         except ValueError:
             ids = []
         if not ids or len(set(ids)) != len(ids) or not all(low <= i <= high for i in ids):
             raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
-        return text
+        return ids
 
     convert.__name__ = "ids"
     return convert

@@ -280,7 +280,7 @@ def test_meta_json_parameters_apply_and_param_overrides(rec_dir, tmp_path, capsy
         _with_meta_params(rec_dir, {"reference": {"max_iter": 2, "use_tendons": 0}})
         assert main(argv) == 0
         assert pd.read_csv(est).filter(like="_iterations").max().max() == 2
-        assert main([*argv, "--param", "max_iter=3"]) == 0
+        assert main([*argv, "--param", "max_iter=3", "--force"]) == 0
         assert pd.read_csv(est).filter(like="_iterations").max().max() == 3
     finally:
         (rec_dir / "meta.json").write_text(original)
