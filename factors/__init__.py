@@ -19,8 +19,12 @@ Factors, each one error function with the measurement bound by :func:`functools.
   :func:`drift_random_walk_factor` (robust noise: Huber or Cauchy) and :func:`prior_factors`.
 """
 
+from pcc_estimation.model.imu import B_BEND
+from pcc_estimation.model.so3 import exp_so3_single as rodrigues
+from pcc_estimation.model.so3 import log_so3_single as so3_log
+from pcc_estimation.model.so3 import right_jacobian_single as right_jacobian
+
 from .pcc_factors import (
-    B_BEND,
     constant_velocity_error,
     constant_velocity_factor,
     drift_key,
@@ -34,10 +38,7 @@ from .pcc_factors import (
     prior_factors,
     q_key,
     q_random_walk_factor,
-    right_jacobian,
-    rodrigues,
     rot_z,
-    so3_log,
     torsion_factors,
     torsion_key,
     velocity_key,

@@ -1,8 +1,9 @@
 """Error functions and factor builders (see the package docstring).
 
 Every Python callback costs: a fixed-lag smoother relinearises its whole window when it
-marginalises, so the error functions here use plain numpy on 3x3 matrices (Rodrigues written out,
-no scipy objects) and compute Jacobians only when gtsam asks for them.
+marginalises, so the error functions here are thin: they read the variables and call the IMU
+measurement model's single-frame form (:func:`pcc_estimation.model.imu.imu_residual_single`,
+plain numpy on 3x3 matrices, no scipy objects), with Jacobians only when gtsam asks for them.
 """
 
 from __future__ import annotations
@@ -14,12 +15,11 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-Array = NDArray[np.float64]
+from pcc_estimation.model.imu import imu_residual_single as imu_residual
+from pcc_estimation.model.so3 import left_jacobian_inverse_single as left_jacobian_inverse
+from pcc_estimation.model.so3 import rot_z_single as rot_z
 
-#: ``d w / d q`` for the bending rotation vector ``w = [-dy, dx, 0]`` (conventions.md).
-B_BEND = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 0.0]])
-_E_Z = np.array([0.0, 0.0, 1.0])
-_I3 = np.eye(3)
+Array = NDArray[np.float64]
 
 # Segments per frame the key layout leaves room for.
 _MAX_SEGMENTS = 1000
@@ -43,83 +43,6 @@ def velocity_key(i: int, k: int) -> int:
 def torsion_key(i: int, k: int) -> int:
     """Key of ``tau_i``, the material's twist about the backbone at IMU i (0-based), frame k."""
     return gtsam.symbol("t", k * _MAX_SEGMENTS + i)
-
-
-# --------------------------------------------------------------------------------------------
-# Lean SO(3)
-# --------------------------------------------------------------------------------------------
-def _coeffs(t2: float) -> tuple[float, float, float]:
-    """``sin t / t``, ``(1 - cos t) / t^2``, ``(t - sin t) / t^3`` from ``t^2`` (series < 1e-2)."""
-    if t2 < 1e-4:
-        return (
-            1.0 - t2 / 6.0 + t2 * t2 / 120.0,
-            0.5 - t2 / 24.0 + t2 * t2 / 720.0,
-            1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
-        )
-    t = math.sqrt(t2)
-    s = math.sin(t)
-    return s / t, 2.0 * math.sin(0.5 * t) ** 2 / t2, (t - s) / (t2 * t)
-
-
-def rot_z(angle: float) -> Array:
-    """``Exp(angle e_z)`` (3, 3): a drift, or a twist about the backbone, scalar-lean."""
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _skew(w0: float, w1: float, w2: float) -> Array:
-    return np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
-
-
-def rodrigues(w: Array) -> Array:
-    """``Exp(w)`` for one rotation vector (3,), rad -> (3, 3)."""
-    w0, w1, w2 = float(w[0]), float(w[1]), float(w[2])
-    a, b, _ = _coeffs(w0 * w0 + w1 * w1 + w2 * w2)
-    K = _skew(w0, w1, w2)
-    return _I3 + a * K + b * (K @ K)
-
-
-def right_jacobian(w: Array) -> Array:
-    """Right Jacobian of SO(3): ``Exp(w + d) ~ Exp(w) Exp(J_r(w) d)``, (3,) -> (3, 3)."""
-    w0, w1, w2 = float(w[0]), float(w[1]), float(w[2])
-    _, b, c = _coeffs(w0 * w0 + w1 * w1 + w2 * w2)
-    K = _skew(w0, w1, w2)
-    return _I3 - b * K + c * (K @ K)
-
-
-def so3_log(R: Array) -> Array:
-    """``Log(R)`` for one rotation (3, 3) -> (3,), rad (atan2 form, exact near 0; near pi via
-    the symmetric part)."""
-    v0 = 0.5 * (R[2, 1] - R[1, 2])
-    v1 = 0.5 * (R[0, 2] - R[2, 0])
-    v2 = 0.5 * (R[1, 0] - R[0, 1])
-    s = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
-    t = math.atan2(s, c)
-    if t < math.pi - 1e-2:
-        f = 1.0 / _coeffs(t * t)[0]
-        return np.array([f * v0, f * v1, f * v2])
-    # Near pi: R + R^T = 2 cos t I + 2 (1 - cos t) u u^T gives the axis; the antisymmetric part
-    # only its sign.
-    B = 0.5 * (R + R.T) - c * _I3
-    j = int(np.argmax(np.diag(B)))
-    u = B[:, j] / math.sqrt(max(B[j, j], 1e-300))
-    if u @ np.array([v0, v1, v2]) < 0:
-        u = -u
-    return t * u / np.linalg.norm(u)
-
-
-def left_jacobian_inverse(e: Array) -> Array:
-    """``J_l^{-1}(e)``: ``Log(Exp(a) Exp(e)) ~ e + J_l^{-1}(e) a``, (3,) -> (3, 3)."""
-    e0, e1, e2 = float(e[0]), float(e[1]), float(e[2])
-    t2 = e0 * e0 + e1 * e1 + e2 * e2
-    if t2 < 1e-4:
-        c = 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0
-    else:
-        t = math.sqrt(t2)
-        c = 1.0 / t2 - (1.0 + math.cos(t)) / (2.0 * t * math.sin(t))
-    K = _skew(e0, e1, e2)
-    return _I3 - 0.5 * K + c * (K @ K)
 
 
 # --------------------------------------------------------------------------------------------
@@ -172,49 +95,6 @@ def imu_orientation_error(
         for j, b in enumerate(blocks):
             H[j] = b
     return e
-
-
-def imu_residual(
-    R_measured: Array,
-    R_W_0: Array,
-    imu_s: float,
-    R_mount: Array,
-    qs: list[Array],
-    theta: float,
-    jacobians: bool,
-) -> tuple[Array, list[Array]]:
-    """:func:`imu_orientation_error` on plain arrays: ``qs`` are ``q_1..q_i``.
-
-    Returns the residual (3,) and, if ``jacobians``, ``[d e/d q_1, ..., d e/d q_i, d e/d theta]``
-    ((3, 2) each, then (3, 1)); otherwise an empty list.
-    """
-    nq = len(qs)
-    D = rot_z(theta)
-    ws = []
-    rots = []
-    R_hat = D @ R_W_0
-    for j in range(nq):
-        q = qs[j]
-        scale = imu_s if j == nq - 1 else 1.0
-        w = np.array([-q[1] * scale, q[0] * scale, 0.0])
-        Rj = rodrigues(w)
-        ws.append(w)
-        rots.append(Rj)
-        R_hat = R_hat @ Rj
-    R_hat = R_hat @ R_mount
-    e = so3_log(R_hat.T @ R_measured)
-    blocks: list[Array] = []
-    if jacobians:
-        # R_hat(x + d) = R_hat Exp(J_body d), so e(x + d) = e - J_l^{-1}(e) J_body d.
-        M = -left_jacobian_inverse(e)
-        post = R_mount  # R(q_{j+1}) ... R(s q_i) R_mount, built from the tip backwards
-        blocks = [np.empty(0)] * (nq + 1)
-        for j in range(nq - 1, -1, -1):
-            scale = imu_s if j == nq - 1 else 1.0
-            blocks[j] = M @ post.T @ right_jacobian(ws[j]) @ (B_BEND * scale)
-            post = rots[j] @ post
-        blocks[nq] = (M @ (R_hat.T @ _E_Z)).reshape(3, 1)
-    return e, blocks
 
 
 def imu_orientation_factor(

@@ -46,6 +46,7 @@ from .kinematics import (
     rotation_to_q,
     segment_rotation,
 )
+from .model.tendons import tendon_matrix_of
 from .recording import Recording, RecordingError, RobotSpec
 
 __all__ = [
@@ -154,8 +155,6 @@ def calibrate_tendons(robot: RobotSpec, window: ArrayLike) -> TendonCalibration 
     TendonCalibration or None
         None if no segment declares tendons or the window holds no complete row.
     """
-    from .kinematics import tendon_matrix
-
     window = np.asarray(window, dtype=float)
     segs, index, Bs, nominal = [], [], [], []
     j = 0
@@ -164,11 +163,7 @@ def calibrate_tendons(robot: RobotSpec, window: ArrayLike) -> TendonCalibration 
         if m:
             segs.append(i)
             index.append(np.arange(j, j + m))
-            Bs.append(
-                tendon_matrix(
-                    [t.radius for t in seg.tendons], np.radians([t.angle_deg for t in seg.tendons])
-                )
-            )
+            Bs.append(tendon_matrix_of(seg.tendons))
             nominal += [seg.length] * m
             j += m
     if not segs or window.ndim != 2 or window.shape[1] != j:

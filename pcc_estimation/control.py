@@ -15,13 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .kinematics import tendon_matrix
+from .model.tendons import DEFAULT_TENDON_ANGLES_DEG, tendon_matrix, tendon_matrix_of
 from .recording import RobotSpec
 
 __all__ = ["TendonMap", "ControllerParams", "control_step", "target_at"]
 
 Array = NDArray[np.float64]
-_DEFAULT_ANGLES_DEG = (0.0, 120.0, 240.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,7 +32,7 @@ class TendonMap:
     lengths : ndarray, shape (n,)
         Backbone lengths, m.
     B : tuple of ndarray, each (m_i, 2)
-        Per segment, m/rad (:func:`kinematics.tendon_matrix`).
+        Per segment, m/rad (:func:`~pcc_estimation.model.tendons.tendon_matrix`).
     """
 
     lengths: Array
@@ -46,14 +45,9 @@ class TendonMap:
         Bs = []
         for seg in robot.segments:
             if seg.tendons:
-                Bs.append(
-                    tendon_matrix(
-                        [t.radius for t in seg.tendons],
-                        np.radians([t.angle_deg for t in seg.tendons]),
-                    )
-                )
+                Bs.append(tendon_matrix_of(seg.tendons))
             else:
-                Bs.append(tendon_matrix(radius, np.radians(_DEFAULT_ANGLES_DEG)))
+                Bs.append(tendon_matrix(radius, np.radians(DEFAULT_TENDON_ANGLES_DEG)))
         return cls(robot.lengths, tuple(Bs))
 
     @property

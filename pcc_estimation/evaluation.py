@@ -44,7 +44,8 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .estimators.base import estimate_columns
-from .kinematics import backbone_points, forward_kinematics, quat_wxyz_to_matrix
+from .model.pcc import backbone_points, forward_kinematics
+from .model.so3 import quat_wxyz_to_matrix, wrap_angle
 from .recording import Recording
 
 if TYPE_CHECKING:
@@ -192,11 +193,6 @@ def check_estimates(est: pd.DataFrame, rec: Recording, source: str = "estimates"
 
 def _rec_name(rec: Recording) -> str:
     return rec.meta.name or rec.source
-
-
-def wrap_angle(x: Array | float) -> Array:
-    """Wrap angles to ``(-pi, pi]``, rad (same shape as ``x``)."""
-    return np.pi - np.mod(np.pi - np.asarray(x, dtype=float), 2.0 * np.pi)
 
 
 # --------------------------------------------------------------------------------------------

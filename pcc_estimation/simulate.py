@@ -107,6 +107,7 @@ from .kinematics import (
     segment_translation,
     tendon_lengths,
 )
+from .model.tendons import DEFAULT_TENDON_ANGLES_DEG
 from .recording import (
     BendWindow,
     CalibrationSpec,
@@ -144,7 +145,6 @@ MAG_INCLINATION_DEG = 60.0  # deg below the horizon, horizontal part towards wor
 DEFAULT_TOTAL_LENGTH = 0.75  # m
 MOCAP_POS_NOISE = 0.2e-3  # m per axis
 MOCAP_ROT_NOISE_DEG = 0.05  # deg per axis
-TENDON_ANGLES_DEG = (0.0, 120.0, 240.0)
 _N_SINES = 6  # sinusoids per (segment, axis) of the dynamic motion
 
 
@@ -801,7 +801,7 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
 
     tendon_specs: list[tuple[TendonSpec, ...]] = [() for _ in range(n)]
     if sc.tendons:
-        angles = np.radians(TENDON_ANGLES_DEG)
+        angles = np.radians(DEFAULT_TENDON_ANGLES_DEG)
         for i in range(n):
             lens = tendon_lengths(q[:, i], L_t[:, i], sc.tendon_radius, angles)
             towards = q[:, i] @ np.stack([np.cos(angles), np.sin(angles)])  # (N, 3), rad
@@ -810,7 +810,7 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
             cols = [f"tendon{3 * i + j + 1}_length" for j in range(len(angles))]
             tendon_specs[i] = tuple(
                 TendonSpec(c, a, sc.tendon_radius)
-                for c, a in zip(cols, TENDON_ANGLES_DEG, strict=True)
+                for c, a in zip(cols, DEFAULT_TENDON_ANGLES_DEG, strict=True)
             )
             names += cols
             blocks.append(lens)

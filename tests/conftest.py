@@ -19,6 +19,8 @@ TOL_EXACT = 1e-9
 TOL_IMPORT = 1e-12
 #: ... and after the round trip through frames.csv (12 significant digits).
 TOL_CSV = 1e-11
+#: A single-frame (scalar) form of the model against its batch form: rounding only.
+TOL_TWINS = 1e-14
 #: Estimates after a restructuring equal the stored golden ones to this (rad, m; issue 13).
 TOL_GOLDEN = 1e-9
 

@@ -28,8 +28,8 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from ..calibration import Calibration
-from ..factors import imu_residual
-from ..factors.pcc_factors import left_jacobian_inverse, rot_z
+from ..model.imu import imu_residual_single
+from ..model.so3 import left_jacobian_inverse_single, rot_z_single
 from .base import Estimate, Estimator
 from .lengths import TendonReading
 from .noise import ImuModelParams
@@ -235,13 +235,13 @@ class EKFEstimator(Estimator):
         n = cal.n
         qs = [x[2 * j : 2 * j + 2] for j in range(i + 1)]
         tau = float(x[3 * n + i])
-        mount = cal.R_mount[i] if tau == 0.0 else rot_z(tau) @ cal.R_mount[i]
-        e, blocks = imu_residual(
+        mount = cal.R_mount[i] if tau == 0.0 else rot_z_single(tau) @ cal.R_mount[i]
+        e, blocks = imu_residual_single(
             R_meas, cal.R_W_0, float(cal.imu_s[i]), mount, qs, float(x[2 * n + i]), True
         )
         H = np.zeros((3, 4 * n))
         for j in range(i + 1):
             H[:, 2 * j : 2 * j + 2] = -blocks[j]
         H[:, 2 * n + i] = -blocks[i + 1][:, 0]
-        H[:, 3 * n + i] = left_jacobian_inverse(e) @ self._torsion_axis[i]
+        H[:, 3 * n + i] = left_jacobian_inverse_single(e) @ self._torsion_axis[i]
         return H, e

@@ -17,14 +17,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..calibration import Calibration, calibrate
-from ..kinematics import (
+from ..model.imu import relative_readings, remove_drift
+from ..model.pcc import (
     rotation_to_q,
+    rotation_to_q_single,
     segment_pose_single,
     segment_rotation,
+    segment_rotation_and_jacobian_single,
     segment_translation,
-    sinc_cosc_single,
-    skew,
 )
+from ..model.so3 import sinc, skew, wrap_angle, wrap_angle_single
 from ..recording import Recording
 from .base import Estimate, Estimator
 from .lengths import TendonParams, TendonReading
@@ -43,17 +45,6 @@ __all__ = [
 
 Array = NDArray[np.float64]
 _I3 = np.eye(3)
-
-
-def _wrap(a: Array | float) -> Array | float:
-    """Angle wrapped to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
-
-
-def _relative_readings(R_W_prev: Array, R_W_imu: Array, R_mount: Array) -> tuple[Array, Array]:
-    """``M = R_W_prev^T R_W_imu R_mount^T`` and ``g = R_W_prev^T e_z``, batched (..., 3, 3)."""
-    Rt = np.swapaxes(R_W_prev, -1, -2)
-    return Rt @ R_W_imu @ R_mount.T, Rt[..., :, 2]
 
 
 # --------------------------------------------------------------------------------------------
@@ -78,8 +69,7 @@ def baseline_q(M: Array, s: float | Array = 1.0) -> Array:
         ``(dx, dy)``, rad.
     """
     b = np.arccos(np.clip(M[..., 2, 2], -1.0, 1.0))
-    # b / sin(b), analytic at b = 0
-    f = np.where(b < 1e-4, 1.0 + b * b / 6.0, b / np.where(b < 1e-4, 1.0, np.sin(b)))
+    f = 1.0 / sinc(b)  # b / sin(b), analytic at b = 0
     dx = 0.5 * (M[..., 0, 2] - M[..., 2, 0]) * f
     dy = 0.5 * (M[..., 1, 2] - M[..., 2, 1]) * f
     return np.stack([dx, dy], axis=-1) / np.asarray(s, dtype=float)[..., None]
@@ -183,7 +173,7 @@ class BaselineEstimator(_ChainEstimator):
         q = np.full((F, n, 2), np.nan)
         R_prev = np.broadcast_to(cal.R_W_0, (ok.sum(), 3, 3))
         for i in range(n):
-            M, _ = _relative_readings(R_prev, R_W_imu[ok, i], cal.R_mount[i])
+            M, _ = relative_readings(R_prev, R_W_imu[ok, i], cal.R_mount[i])
             q[ok, i] = baseline_q(M, cal.imu_s[i])
             R_prev = R_prev @ segment_rotation(q[ok, i])
         drift = np.where(ok[:, None], 0.0, np.full((F, n), np.nan))
@@ -211,70 +201,6 @@ class ReferenceParams(TendonParams):
     # previous frame, scaled by the reading's observability). 0, the default, is the seed's
     # Algorithm 1 as printed: every frame solved afresh, nothing carried over.
     torsion_deg: float = 0.0
-
-
-def _seg_rotation_and_jacobian(dx: float, dy: float, s: float) -> tuple[Array, Array, Array]:
-    """Lean ``R(s q)`` and ``d R(s q) / d dx``, ``/ d dy`` for the Gauss-Newton hot loop.
-
-    Written out from the conventions.md matrix with ``u = s dx``, ``v = s dy`` and the analytic
-    ``sinc`` and ``cosc`` (series near ``D = 0``), so each call builds three arrays and no more.
-    """
-    u, v = s * dx, s * dy
-    d2 = u * u + v * v
-    if d2 < 1e-4:  # D < 1e-2: series, as in kinematics
-        S = 1.0 - d2 / 6.0 + d2 * d2 / 120.0
-        Cc = 0.5 - d2 / 24.0 + d2 * d2 / 720.0
-        dS = -1.0 / 3.0 + d2 / 30.0 - d2 * d2 / 840.0
-        dC = -1.0 / 12.0 + d2 / 180.0 - d2 * d2 / 6720.0
-        c = 1.0 - d2 * Cc
-    else:
-        D = math.sqrt(d2)
-        sn, c = math.sin(D), math.cos(D)
-        S = sn / D
-        omc = 2.0 * math.sin(0.5 * D) ** 2  # 1 - cos D without cancellation
-        Cc = omc / d2
-        dS = (D * c - sn) / (d2 * D)
-        dC = (D * sn - 2.0 * omc) / (d2 * d2)
-    uv = u * v
-    R = np.array(
-        [
-            [1.0 - u * u * Cc, -uv * Cc, u * S],
-            [-uv * Cc, 1.0 - v * v * Cc, v * S],
-            [-u * S, -v * S, c],
-        ]
-    )
-    Su, Sv, Cu, Cv = dS * u, dS * v, dC * u, dC * v
-    a = s * (-v * Cc - uv * Cu)
-    Ru = np.array(
-        [
-            [s * (-2.0 * u * Cc - u * u * Cu), a, s * (S + u * Su)],
-            [a, -s * v * v * Cu, s * v * Su],
-            [-s * (S + u * Su), -s * v * Su, -s * S * u],
-        ]
-    )
-    b = s * (-u * Cc - uv * Cv)
-    Rv = np.array(
-        [
-            [-s * u * u * Cv, b, s * u * Sv],
-            [b, s * (-2.0 * v * Cc - v * v * Cv), s * (S + v * Sv)],
-            [-s * u * Sv, -s * (S + v * Sv), -s * S * v],
-        ]
-    )
-    return R, Ru, Rv
-
-
-def _rotation_to_q_single(N: Array, s: float) -> tuple[float, float]:
-    """:func:`kinematics.rotation_to_q` for one matrix, without numpy call overhead."""
-    vx = 0.5 * (N[2, 1] - N[1, 2])
-    vy = 0.5 * (N[0, 2] - N[2, 0])
-    vz = 0.5 * (N[1, 0] - N[0, 1])
-    cos_t = 0.5 * (N[0, 0] + N[1, 1] + N[2, 2] - 1.0)
-    theta = math.atan2(math.sqrt(vx * vx + vy * vy + vz * vz), cos_t)
-    if theta > np.pi - 1e-2:  # the axis is lost in the antisymmetric part near pi
-        q, _ = rotation_to_q(N, s)
-        return float(q[0]), float(q[1])
-    f = 1.0 / sinc_cosc_single(theta * theta)[0]
-    return f * vy / s, -f * vx / s
 
 
 def _solve_sym3(
@@ -355,7 +281,7 @@ def reference_solve(
     for it in range(1, params.max_iter + 1):  # noqa: B007 (it is reported)
         c, sn = math.cos(th), math.sin(th)
         Dt_M = (c * P - sn * G + gg) @ M  # Exp(-theta g) M
-        R, Ru, Rv = _seg_rotation_and_jacobian(dx, dy, s)
+        R, Ru, Rv = segment_rotation_and_jacobian_single(dx, dy, s)
         r = (Dt_M - R).reshape(9)
         res = math.sqrt(float(r @ r))
         if res <= params.tol:
@@ -408,7 +334,7 @@ class ReferenceEstimator(_ChainEstimator):
         q, th, it, res, ok = reference_solve(M, g, s, self.params)
         if self.params.torsion_deg > 0:
             prev = float(state.drift[i])
-            d = (th - prev + math.pi) % (2.0 * math.pi) - math.pi
+            d = wrap_angle_single(th - prev)
             _, _, obs = closed_form_roots(M, g)
             band = math.radians(self.params.torsion_deg) / max(float(obs), 0.05)
             th = prev if abs(d) <= band else prev + (d - band if d > 0 else d + band)
@@ -459,15 +385,6 @@ def closed_form_roots(M: Array, g: Array) -> tuple[Array, Array, Array]:
     with np.errstate(invalid="ignore", divide="ignore"):
         delta = np.arccos(np.clip(np.where(h > 0, -C / h, 1.0), -1.0, 1.0))
     return phi + delta, phi - delta, 0.5 * h
-
-
-def remove_drift(M: Array, g: Array, theta: Array) -> Array:
-    """``N = Exp(-theta g) M``, batched: (..., 3, 3), (..., 3), (...) -> (..., 3, 3)."""
-    theta = np.asarray(theta, dtype=float)
-    c, s = np.cos(theta)[..., None, None], np.sin(theta)[..., None, None]
-    gg = g[..., :, None] * g[..., None, :]
-    D = c * (_I3 - gg) - s * skew(g) + gg
-    return D @ M
 
 
 # The closed form's dead band (ClosedFormParams.torsion_deg), deg: the drift moves only by what
@@ -530,9 +447,8 @@ def _choose_root(
     limit = p.resume_observability if held else p.min_observability
     if not obs >= limit:  # also catches NaN
         return prev, branch, 1.0
-    two_pi = 2.0 * math.pi
-    da = (a - prev + math.pi) % two_pi - math.pi
-    db = (b - prev + math.pi) % two_pi - math.pi
+    da = wrap_angle_single(a - prev)
+    db = wrap_angle_single(b - prev)
     if branch == 0.0:
         branch = 1.0 if abs(da) <= abs(db) else -1.0
     same, other = (da, db) if branch > 0 else (db, da)
@@ -585,7 +501,7 @@ class ClosedFormEstimator(_ChainEstimator):
             r1, r2, obs, prev, branch, held, self.params
         )
         q, _ = rotation_to_q(remove_drift(M, g, theta), s)
-        gap = np.abs(_wrap(r1 - r2))
+        gap = np.abs(wrap_angle(r1 - r2))
         amb = (gap < np.radians(self.params.ambiguous_gap_deg)).astype(float)
         diag = {
             "observability": obs,
@@ -620,7 +536,7 @@ class ClosedFormEstimator(_ChainEstimator):
         gg = np.outer(g, g)
         G = np.array([[0.0, -g2, g1], [g2, 0.0, -g0], [-g1, g0, 0.0]])
         N = (c * (_I3 - gg) - sn * G + gg) @ M
-        dx, dy = _rotation_to_q_single(N, s)
+        dx, dy = rotation_to_q_single(N, s)
         gap = abs((r1 - r2 + math.pi) % (2.0 * math.pi) - math.pi)
         k = f"imu{i + 1}_"
         return (
@@ -653,7 +569,7 @@ class ClosedFormEstimator(_ChainEstimator):
         branch = state.branch.copy()
         held = state.held.copy()
         for i in range(n):
-            M, g = _relative_readings(R_prev, R_W_imu[:, i], cal.R_mount[i])
+            M, g = relative_readings(R_prev, R_W_imu[:, i], cal.R_mount[i])
             q[:, i], drift[:, i], d, branch[i], held[i] = self._segment_batch(
                 M, g, float(cal.imu_s[i]), float(state.drift[i]), float(branch[i]), float(held[i])
             )
