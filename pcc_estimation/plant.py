@@ -19,7 +19,9 @@ from numpy.typing import NDArray
 from .calibration import calibrate_window
 from .control import ControllerParams, TendonMap, control_step, target_at
 from .estimators.base import Estimator, Frame
-from .kinematics import drift_rotation, exp_so3, imu_orientations, matrix_to_quat_wxyz
+from .model.imu import noise_rotations, reported_orientations
+from .model.pcc import imu_orientations
+from .model.so3 import matrix_to_quat_wxyz
 from .recording import RobotSpec
 
 __all__ = ["PlantParams", "ClosedLoopResult", "DevicePlant", "run_closed_loop", "truth_columns"]
@@ -112,10 +114,10 @@ def _drift(p: PlantParams, t: float, calibration_s: float, signs: Array) -> Arra
 
 
 def _reports(rng, p: PlantParams, robot: RobotSpec, q: Array, drift: Array, heading: Array):
-    """What the IMUs report, (n, 4) wxyz: their own heading, drift, sensor-frame noise."""
+    """What the IMUs report, (n, 4) wxyz: their own heading (rad), drift, sensor-frame noise."""
     R_imu = imu_orientations(q, robot.R_W_0, robot.imu_s, robot.R_mount)
-    noise = exp_so3(rng.normal(scale=math.radians(p.noise_deg), size=(robot.n, 3)))
-    return matrix_to_quat_wxyz(np.swapaxes(heading, -1, -2) @ drift_rotation(drift) @ R_imu @ noise)
+    noise = noise_rotations(rng, (robot.n,), p.noise_deg)
+    return matrix_to_quat_wxyz(reported_orientations(R_imu, drift, heading, noise))
 
 
 def _disturbances(p: PlantParams, n: int) -> tuple[Array, Array]:
@@ -149,7 +151,7 @@ class DevicePlant:
         self.tendons = TendonMap.from_robot(robot)
         self.straight = self.tendons.tendon_lengths(np.zeros((robot.n, 2)))
         self._rng = np.random.default_rng(plant.seed)
-        self._heading = drift_rotation(self._rng.uniform(-math.pi, math.pi, robot.n))
+        self._heading = self._rng.uniform(-math.pi, math.pi, robot.n)  # rad
         self._signs = np.where(np.arange(robot.n) % 2 == 0, 1.0, -1.0)
         self._load, self._push = _disturbances(plant, robot.n)
         self.q = np.zeros((robot.n, 2))
@@ -192,7 +194,7 @@ def run_closed_loop(
     tendons = TendonMap.from_robot(robot)
     dt = 1.0 / rate_hz
     steps = int(round(duration * rate_hz)) + 1
-    heading = drift_rotation(rng.uniform(-math.pi, math.pi, n))
+    heading = rng.uniform(-math.pi, math.pi, n)  # rad, each IMU's own reference
     signs = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
     load, push = _disturbances(p, n)
     q = np.zeros((n, 2))

@@ -98,7 +98,6 @@ from numpy.typing import NDArray
 from .kinematics import (
     E_Z,
     drift_rotation,
-    exp_so3,
     forward_kinematics,
     imu_orientations,
     log_so3,
@@ -107,6 +106,7 @@ from .kinematics import (
     segment_translation,
     tendon_lengths,
 )
+from .model.imu import noise_rotations, reported_orientations
 from .model.tendons import DEFAULT_TENDON_ANGLES_DEG
 from .recording import (
     BendWindow,
@@ -637,11 +637,6 @@ def _drift(
     return theta, jumps, signs
 
 
-def _random_rotations(rng: np.random.Generator, shape: tuple[int, ...], std_deg: float) -> Array:
-    """``Exp(n)``, ``n`` Gaussian rotation vectors (std ``std_deg`` per axis): (*shape, 3, 3)."""
-    return exp_so3(rng.normal(0.0, math.radians(std_deg), shape + (3,)))
-
-
 def _body_rates(R: Array, dt: float) -> Array:
     """Body angular rates from rotations (frames, ..., 3, 3) by central differences, rad/s."""
     inc = log_so3(np.swapaxes(R[:-1], -1, -2) @ R[1:]) / dt  # rate over [k, k+1], body frame
@@ -759,10 +754,8 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
         R_pcc = imu_orientations(q_read[k], R_W_0, imu_s)[:, k]
         R_W_imu[:, k] = R_pcc @ (drift_rotation(material + twist[k]) @ R_mount[k])
 
-    # Reported orientations R_report = H^T Exp(theta e_z) R_W_imu Exp(noise).
-    R_rep = drift_rotation(-heading) @ drift_rotation(theta) @ R_W_imu
-    if sc.noise_deg > 0:
-        R_rep = R_rep @ _random_rotations(rng_noise, (N, n), sc.noise_deg)
+    noise = noise_rotations(rng_noise, (N, n), sc.noise_deg) if sc.noise_deg > 0 else None
+    R_rep = reported_orientations(R_W_imu, theta, heading, noise)
     quat = matrix_to_quat_wxyz(R_rep)
     if sc.flip_quat_signs:
         quat *= rng_sign.choice([-1.0, 1.0], size=(N, n))[..., None]
@@ -819,7 +812,7 @@ def simulate(scenario: Scenario) -> tuple[Meta, pd.DataFrame]:
         # A rigid body on segment tip b turns with the material there (accumulated torsion).
         cum = np.concatenate([np.zeros((N, 1)), np.cumsum(torsion, axis=1)], axis=1)
         R_body = pose.R_W_i if sc.torsion_deg == 0 else pose.R_W_i @ drift_rotation(cum)
-        R_mc = R_body @ _random_rotations(rng_mocap, (N, n + 1), MOCAP_ROT_NOISE_DEG)
+        R_mc = R_body @ noise_rotations(rng_mocap, (N, n + 1), MOCAP_ROT_NOISE_DEG)
         p_mc = pose.p_W_i + rng_mocap.normal(0.0, MOCAP_POS_NOISE, (N, n + 1, 3))
         mc = np.concatenate([p_mc, matrix_to_quat_wxyz(R_mc)], axis=-1)  # (N, n + 1, 7)
         if sc.mocap_occlusion > 0:

@@ -12,21 +12,65 @@ from numpy.typing import NDArray
 
 from .so3 import (
     E_Z,
+    exp_so3,
     exp_so3_single,
     left_jacobian_inverse_single,
     log_so3_single,
     right_jacobian_single,
+    rot_z,
     rot_z_single,
     skew,
 )
 
-__all__ = ["B_BEND", "imu_residual_single", "relative_readings", "remove_drift"]
+__all__ = [
+    "B_BEND",
+    "imu_residual_single",
+    "noise_rotations",
+    "relative_readings",
+    "remove_drift",
+    "reported_orientations",
+]
 
 Array = NDArray[np.float64]
 _I3 = np.eye(3)
 
 #: ``d w / d q`` for the bending rotation vector ``w = [-dy, dx, 0]`` (conventions.md).
 B_BEND = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 0.0]])
+
+
+def reported_orientations(
+    R_W_imu: Array, drift: Array, heading: Array, noise: Array | None = None
+) -> Array:
+    """What IMUs report: ``Exp(-h_i e_z) Exp(theta_i e_z) R_W_imu_i Exp(n_i)`` (the sensor model
+    of the simulator and the control plant).
+
+    Each IMU reports in its own heading reference (magnetic north, rotated by ``h_i`` from W's x
+    axis; the calibration's alignment undoes it), drifted about gravity by ``theta_i``
+    (conventions.md, "Drift"), with sensor-frame noise.
+
+    Parameters
+    ----------
+    R_W_imu : ndarray, shape (..., 3, 3)
+        True orientations in W.
+    drift : ndarray, shape (...)
+        ``theta``, rad.
+    heading : ndarray, shape (...)
+        ``h``, rad.
+    noise : ndarray, shape (..., 3, 3), optional
+        Sensor-frame noise rotations ``Exp(n)`` (:func:`noise_rotations`).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        Reported orientations, uncalibrated.
+    """
+    R = rot_z(-np.asarray(heading, dtype=float)) @ rot_z(drift) @ R_W_imu
+    return R if noise is None else R @ noise
+
+
+def noise_rotations(rng: np.random.Generator, shape: tuple[int, ...], std_deg: float) -> Array:
+    """``Exp(n)`` with ``n`` Gaussian rotation vectors, ``std_deg`` per axis: (*shape, 3, 3)."""
+    return exp_so3(rng.normal(0.0, np.radians(std_deg), shape + (3,)))
 
 
 def relative_readings(R_W_prev: Array, R_W_imu: Array, R_mount: Array) -> tuple[Array, Array]:
