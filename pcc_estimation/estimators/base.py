@@ -4,12 +4,15 @@ An estimator is calibrated with :meth:`Estimator.reset`, fed frames one at a tim
 :meth:`Estimator.step` (live use), or given a whole recording with :meth:`Estimator.run`
 (offline; estimators may override it with a vectorised batch that gives the same numbers).
 Its state is a frozen dataclass in :attr:`Estimator.state`, replaced (never mutated) by each
-step, so a caller can snapshot it and restore it with :meth:`Estimator.restore`.
+step, so a caller can snapshot it and restore it with :meth:`Estimator.restore` (where
+:attr:`Estimator.restorable`: the fixed-lag smoother's window is a gtsam object that advances in
+place, so it cannot go back). What :meth:`Estimator.reset` derives from the calibration and the
+parameters once (noise levels, gates, work arrays) lives on the estimator, set by
+:meth:`Estimator._configure`; everything that changes from frame to frame lives in the state.
 """
 
 from __future__ import annotations
 
-import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
@@ -69,9 +72,10 @@ class Estimate:
         ``(dx, dy)`` per segment, rad.
     drift : ndarray, shape (n,)
         Drift angle per IMU about gravity, rad (zeros for drift-blind estimators).
-    tip : ndarray, shape (3,)
-        Last segment tip in W, m (an estimator's ``_step`` may leave it None: :meth:`Estimator.step`
-        then fills it in, with the tendon lengths where they are used).
+    tip : ndarray, shape (3,), or None
+        Last segment tip in W, m. Always set in what :meth:`Estimator.step` returns; an
+        estimator's ``_step`` leaves it None and ``step`` fills it in (with the tendon lengths
+        where they are used).
     q_std, drift_std : ndarray or None
         Marginal standard deviations where the estimator has them, rad.
     lengths : ndarray, shape (n,), or None
@@ -85,7 +89,7 @@ class Estimate:
     t: float
     q: NDArray[np.float64]
     drift: NDArray[np.float64]
-    tip: NDArray[np.float64]
+    tip: NDArray[np.float64] | None = None
     q_std: NDArray[np.float64] | None = None
     drift_std: NDArray[np.float64] | None = None
     lengths: NDArray[np.float64] | None = None
@@ -141,9 +145,9 @@ class Estimator(ABC):
     """Base class of all estimators.
 
     Subclasses set :attr:`name`, a parameter dataclass type :attr:`Params`, and implement
-    :meth:`_initial_state` and :meth:`_step`. ``_step`` gets world-frame drifting IMU
-    orientations (the calibration already applied) and the current state, and returns the new
-    state and the estimate; it must not mutate anything.
+    :meth:`_initial_state` and :meth:`_step` (and :meth:`_configure` for constants). ``_step``
+    gets world-frame drifting IMU orientations (the calibration already applied) and the
+    current state, and returns the new state and the estimate; it must not mutate anything.
     """
 
     name: ClassVar[str] = ""
@@ -155,6 +159,9 @@ class Estimator(ABC):
     filters_lengths: ClassVar[bool] = False
     #: Whether the estimator takes the tendons' own q as a (weak) measurement.
     uses_tendon_q: ClassVar[bool] = False
+    #: Whether :meth:`restore` can go back to an earlier state (False where the state holds an
+    #: object that advances in place).
+    restorable: ClassVar[bool] = True
 
     def __init__(self, params: Any = None) -> None:
         self.params = self.Params() if params is None else params
@@ -182,7 +189,19 @@ class Estimator(ABC):
 
     def restore(self, state: Any, length_state: LengthState | None = None) -> None:
         """Continue from a state previously read from :attr:`state` (and
-        :attr:`length_state`)."""
+        :attr:`length_state`) after the same :meth:`reset`: the following steps then give what
+        they gave after that state.
+
+        Raises
+        ------
+        TypeError
+            If the estimator is not :attr:`restorable`.
+        """
+        if not self.restorable:
+            raise TypeError(
+                f"{self.name}: its state cannot be restored (it holds an object that advances "
+                "in place); reset and run again instead"
+            )
         self._state = state
         if length_state is not None:
             self._lengths = length_state
@@ -199,6 +218,7 @@ class Estimator(ABC):
     def reset(self, calibration: Calibration) -> None:
         """Start over with a calibration: the robot straight and drift zero."""
         self._calibration = calibration
+        self._configure(calibration)
         self._state = self._initial_state(calibration)
         self._lengths = initial_lengths(calibration.lengths) if self.uses_tendons else None
 
@@ -281,18 +301,14 @@ class Estimator(ABC):
             frames = tqdm(frames, total=len(recording), desc=self.name, unit="frame")
         return pd.DataFrame([self.step(f).row() for f in frames])
 
-    def timed_run(
-        self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
-    ) -> tuple[pd.DataFrame, float]:
-        """:meth:`run` and its wall time in seconds (calibration excluded)."""
-        cal = calibrate(recording) if calibration is None else calibration
-        t0 = time.perf_counter()
-        df = self.run(recording, cal, progress)
-        return df, time.perf_counter() - t0
+    def _configure(self, calibration: Calibration) -> None:
+        """Set what is derived once from the calibration and the parameters (constants of the
+        run: noise levels, gates, work objects). Called by :meth:`reset`; default: nothing."""
+        return
 
     @abstractmethod
     def _initial_state(self, calibration: Calibration) -> Any:
-        """State at calibration (straight, zero drift)."""
+        """State at calibration (straight, zero drift); writes nothing onto the estimator."""
 
     @abstractmethod
     def _step(

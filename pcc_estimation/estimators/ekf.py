@@ -92,7 +92,7 @@ class EKFEstimator(Estimator):
         keys = ("gated", "jump", "torsion")
         return [f"imu{i}_{k}" for k in keys for i in range(1, n + 1)]
 
-    def _initial_state(self, calibration: Calibration) -> EKFState:
+    def _configure(self, calibration: Calibration) -> None:
         p = self.params
         n = calibration.n
         sig = p.orientation_sigma(calibration)
@@ -103,6 +103,10 @@ class EKFEstimator(Estimator):
         self._torsion_var = p.torsion_sigma(calibration) ** 2
         # The backbone tangent at each IMU, in its frame: the axis of its torsion.
         self._torsion_axis = np.swapaxes(calibration.R_mount, -1, -2)[:, :, 2]
+
+    def _initial_state(self, calibration: Calibration) -> EKFState:
+        p = self.params
+        n = calibration.n
         tau0 = np.minimum(self._torsion_var, math.radians(p.prior_drift_sigma_deg) ** 2)
         P0 = np.diag(
             [math.radians(p.prior_q_sigma_deg) ** 2] * (2 * n)

@@ -97,10 +97,12 @@ class _FactorGraphBase(Estimator):
     Params: ClassVar[type] = GraphParams
     uses_tendon_q = True
 
-    def _initial_state(self, calibration: Calibration) -> GraphState:
+    def _configure(self, calibration: Calibration) -> None:
         self._sigma = self.params.orientation_sigma(calibration)
         self._torsion = self.params.torsion_deg > 0
         self._torsion_sigma = self.params.torsion_sigma(calibration)
+
+    def _initial_state(self, calibration: Calibration) -> GraphState:
         n = calibration.n
         return GraphState(
             -1,
@@ -351,6 +353,8 @@ class SmootherEstimator(_FactorGraphBase):
         "recording with batch=1."
     )
     Params = SmootherParams
+    # The fixed-lag window is gtsam's IncrementalFixedLagSmoother, updated in place.
+    restorable = False
 
     def _initial_state(self, calibration: Calibration) -> GraphState:
         base = super()._initial_state(calibration)
