@@ -26,8 +26,11 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
+from . import schema
 from .errors import PccError
 from .kinematics import quat_wxyz_to_matrix
+from .schema import FORMAT
+from .schema import MIN_QUAT_NORM as _MIN_QUAT_NORM
 
 __all__ = [
     "FORMAT",
@@ -54,7 +57,6 @@ __all__ = [
     "ABSURD",
 ]
 
-FORMAT = "pcc-recording/1"
 #: The files of a recording folder (what a writer replaces).
 RECORDING_FILES = ("meta.json", "frames.csv")
 # Rate check: the median frame interval may differ from 1/rate_hz by this fraction before the
@@ -64,8 +66,6 @@ _RATE_TOLERANCE = 0.25
 # pandas 3 does it by default (and deprecates the option); pandas 2's fast parser can be an ulp
 # off.
 _EXACT_FLOATS = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
-# Quaternions shorter than this are "zero" (no orientation); readers normalise all others.
-_MIN_QUAT_NORM = 1e-6
 #: Largest plausible magnitude of a number the project reads, by kind: ``"time"`` (s: a clock
 #: in seconds since 1970 is 1.8e9) and ``"value"`` (everything else: quaternion components, m,
 #: rad, rad/s, m/s^2, uT, Hz; squares stay far from overflow). Beyond it a value is bad input.
@@ -149,7 +149,7 @@ def absurd(values: NDArray[np.float64], kind: str = "value") -> NDArray[np.bool_
 
 def imu_columns(i: int) -> list[str]:
     """Quaternion columns of IMU ``i`` (1-based), in ``w, x, y, z`` order."""
-    return [f"imu{i}_q{c}" for c in "wxyz"]
+    return schema.imu_quat(i)
 
 
 # --------------------------------------------------------------------------------------------
@@ -524,14 +524,14 @@ class Recording:
 
     def gt_q(self) -> NDArray[np.float64] | None:
         """Truth configuration ``(frames, n, 2)`` from ``gt_seg{i}_dx, _dy``, or None."""
-        cols = [f"gt_seg{i}_d{a}" for i in range(1, self.n + 1) for a in "xy"]
+        cols = [c for i in range(1, self.n + 1) for c in schema.gt_q(i)]
         if not self.has(*cols):
             return None
         return self.frames[cols].to_numpy(float).reshape(len(self), self.n, 2)
 
     def gt_drift(self) -> NDArray[np.float64] | None:
         """Truth drift angles ``(frames, n)`` from ``gt_imu{i}_drift``, rad, or None."""
-        cols = [f"gt_imu{i}_drift" for i in range(1, self.n + 1)]
+        cols = [schema.gt_drift(i) for i in range(1, self.n + 1)]
         if not self.has(*cols):
             return None
         return self.frames[cols].to_numpy(float)
@@ -540,8 +540,7 @@ class Recording:
         """Motion-capture pose of ``body`` (``base``, ``seg1``..): positions (frames, 3), m, and
         unit ``quat_wxyz`` (frames, 4); NaN where occluded (blank or zero quaternion). None if the
         columns are absent."""
-        pcols = [f"mc_{body}_{a}" for a in "xyz"]
-        qcols = [f"mc_{body}_q{a}" for a in "wxyz"]
+        pcols, qcols = schema.mc_position(body), schema.mc_quat(body)
         if not self.has(*pcols, *qcols):
             return None
         p = self.frames[pcols].to_numpy(float, copy=True)
@@ -607,7 +606,7 @@ def _validate(meta: Meta, raw: pd.DataFrame, skip_bad: bool, source: str) -> Rec
             f"missing column {missing[0]}"
             + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""),
         )
-    extra_imu = f"imu{n + 1}_qw"
+    extra_imu = schema.imu_quat(n + 1)[0]
     if extra_imu in columns:
         raise _err(source, f"has column {extra_imu} but meta.json declares {n} segments")
     for seg_i, seg in enumerate(meta.robot.segments, start=1):

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from .. import schema
 from ..calibration import Calibration, calibrate
 from ..kinematics import chain_tip_single, forward_kinematics, quat_wxyz_to_matrix_single
 from ..recording import Recording, quaternion_faults
@@ -102,32 +103,27 @@ class Estimate:
         n = len(self.q)
         out: dict[str, float] = {"t": self.t}
         for i in range(n):
-            out[f"seg{i + 1}_dx"] = self.q[i, 0]
-            out[f"seg{i + 1}_dy"] = self.q[i, 1]
+            out.update(zip(schema.est_q(i + 1), self.q[i], strict=True))
         for i in range(n):
-            out[f"imu{i + 1}_drift"] = self.drift[i]
-        out["tip_x"], out["tip_y"], out["tip_z"] = self.tip
+            out[schema.est_drift(i + 1)] = self.drift[i]
+        out.update(zip(schema.TIP, self.tip, strict=True))
         if self.q_std is not None:
             for i in range(n):
-                out[f"seg{i + 1}_dx_std"] = self.q_std[i, 0]
-                out[f"seg{i + 1}_dy_std"] = self.q_std[i, 1]
+                out.update(zip(schema.est_q_std(i + 1), self.q_std[i], strict=True))
         if self.drift_std is not None:
             for i in range(n):
-                out[f"imu{i + 1}_drift_std"] = self.drift_std[i]
+                out[schema.est_drift_std(i + 1)] = self.drift_std[i]
         if self.lengths is not None:
             for i in range(n):
-                out[f"seg{i + 1}_length"] = self.lengths[i]
+                out[schema.est_length(i + 1)] = self.lengths[i]
         out.update(self.diagnostics)
-        out["valid"] = float(self.valid)
+        out[schema.VALID] = float(self.valid)
         return out
 
 
 def estimate_columns(n: int) -> list[str]:
     """The required estimate-format columns for n segments, in order."""
-    cols = ["t"]
-    cols += [f"seg{i}_d{a}" for i in range(1, n + 1) for a in "xy"]
-    cols += [f"imu{i}_drift" for i in range(1, n + 1)]
-    return cols + ["tip_x", "tip_y", "tip_z"]
+    return schema.estimate_columns(n)
 
 
 def frames_of(recording: Recording) -> Iterator[Frame]:

@@ -27,6 +27,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
+from .. import schema
 from ..calibration import Calibration
 from ..model.imu import imu_residual_single
 from ..model.so3 import left_jacobian_inverse_single, rot_z_single
@@ -94,7 +95,7 @@ class EKFEstimator(Estimator):
     def diagnostic_columns(self) -> list[str]:
         n = self.calibration.n
         keys = ("gated", "jump", "torsion")
-        return [f"imu{i}_{k}" for k in keys for i in range(1, n + 1)]
+        return [schema.imu_diagnostic(i, k) for k in keys for i in range(1, n + 1)]
 
     def _configure(self, calibration: Calibration) -> None:
         p = self.params
@@ -187,9 +188,9 @@ class EKFEstimator(Estimator):
         # While a possible jump waits for confirmation the drift is not known: say so.
         std[reopened] = math.radians(p.reset_drift_sigma_deg)
         new = EKFState(t, x, P, gated)
-        diag = {f"imu{i + 1}_gated": flags[i] for i in range(n)}
-        diag |= {f"imu{i + 1}_jump": jumps[i] for i in range(n)}
-        diag |= {f"imu{i + 1}_torsion": float(x[3 * n + i]) for i in range(n)}
+        diag = {schema.imu_diagnostic(i + 1, "gated"): flags[i] for i in range(n)}
+        diag |= {schema.imu_diagnostic(i + 1, "jump"): jumps[i] for i in range(n)}
+        diag |= {schema.imu_diagnostic(i + 1, "torsion"): float(x[3 * n + i]) for i in range(n)}
         return (
             new,
             Estimate(

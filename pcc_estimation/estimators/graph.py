@@ -24,6 +24,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import factors as F
+from .. import schema
 from ..calibration import Calibration, calibrate
 from ..errors import UsageError
 from ..recording import Recording
@@ -122,7 +123,7 @@ class _FactorGraphBase(Estimator):
     def diagnostic_columns(self) -> list[str]:
         if not self._torsion:
             return []
-        return [f"imu{i}_torsion" for i in range(1, self.calibration.n + 1)]
+        return [schema.imu_diagnostic(i, "torsion") for i in range(1, self.calibration.n + 1)]
 
     def _const_velocity(self) -> bool:
         # GraphParams declares the two motion models as the only choices (checked on creation).
@@ -264,7 +265,7 @@ class _FactorGraphBase(Estimator):
             d_std = np.array([math.sqrt(cov[F.drift_key(i, k)][0, 0]) for i in range(n)])
         diag = {}
         if torsion is not None:
-            diag = {f"imu{i + 1}_torsion": float(torsion[i]) for i in range(n)}
+            diag = {schema.imu_diagnostic(i + 1, "torsion"): float(torsion[i]) for i in range(n)}
         # tip None: step() / _finish fill it in, with the tendon lengths where they are used
         return Estimate(t, q, drift, None, q_std=q_std, drift_std=d_std, diagnostics=diag)
 
@@ -421,8 +422,8 @@ class SmootherEstimator(_FactorGraphBase):
 
         n = cal.n
         cf = ClosedFormEstimator().run(recording, cal)
-        q0 = cf[[f"seg{i}_d{a}" for i in range(1, n + 1) for a in "xy"]].to_numpy(float)
-        d0 = cf[[f"imu{i}_drift" for i in range(1, n + 1)]].to_numpy(float)
+        q0 = cf[[c for i in range(1, n + 1) for c in schema.est_q(i)]].to_numpy(float)
+        d0 = cf[[schema.est_drift(i) for i in range(1, n + 1)]].to_numpy(float)
         # The same graph twice but for the drift walk's loss: a convex (Huber) pass from the
         # noisy closed-form start converges in a few steps; the configured loss then refines it
         # (a redescending loss from a noisy start converges slowly, to a worse optimum).

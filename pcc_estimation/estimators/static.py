@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import schema
 from ..calibration import Calibration, calibrate
 from ..model.imu import relative_readings, remove_drift
 from ..model.pcc import (
@@ -329,9 +331,8 @@ class ReferenceEstimator(_ChainEstimator):
 
     def diagnostic_columns(self) -> list[str]:
         n = self.calibration.n
-        return [
-            f"seg{i}_{k}" for i in range(1, n + 1) for k in ("iterations", "residual", "converged")
-        ]
+        keys = ("iterations", "residual", "converged")
+        return [schema.seg_diagnostic(i, k) for i in range(1, n + 1) for k in keys]
 
     def _solve(self, M, g, s, i, state):
         q, th, it, res, ok = reference_solve(M, g, s, self.params)
@@ -342,8 +343,8 @@ class ReferenceEstimator(_ChainEstimator):
             band = math.radians(self.params.torsion_deg) / max(float(obs), 0.05)
             th = prev if abs(d) <= band else prev + (d - band if d > 0 else d + band)
             q = np.array(rotation_to_q(remove_drift(M, g, th), s)[0])
-        k = f"seg{i + 1}_"
-        return q, th, {k + "iterations": it, k + "residual": res, k + "converged": float(ok)}
+        col = partial(schema.seg_diagnostic, i + 1)
+        return q, th, {col("iterations"): it, col("residual"): res, col("converged"): float(ok)}
 
 
 # --------------------------------------------------------------------------------------------
@@ -490,7 +491,7 @@ class ClosedFormEstimator(_ChainEstimator):
     def diagnostic_columns(self) -> list[str]:
         n = self.calibration.n
         keys = ("observability", "root_gap", "held", "ambiguous", "branch")
-        return [f"imu{i}_{k}" for i in range(1, n + 1) for k in keys]
+        return [schema.imu_diagnostic(i, k) for i in range(1, n + 1) for k in keys]
 
     def _initial_state(self, calibration: Calibration) -> ChainState:
         n = calibration.n
@@ -540,17 +541,17 @@ class ClosedFormEstimator(_ChainEstimator):
         G = np.array([[0.0, -g2, g1], [g2, 0.0, -g0], [-g1, g0, 0.0]])
         N = (c * (_I3 - gg) - sn * G + gg) @ M
         dx, dy = rotation_to_q_single(N, s)
-        gap = abs((r1 - r2 + math.pi) % (2.0 * math.pi) - math.pi)
-        k = f"imu{i + 1}_"
+        gap = abs(wrap_angle_single(r1 - r2))
+        col = partial(schema.imu_diagnostic, i + 1)
         return (
             np.array([dx, dy]),
             theta,
             {
-                k + "observability": obs,
-                k + "root_gap": gap,
-                k + "held": held,
-                k + "ambiguous": float(gap < math.radians(self.params.ambiguous_gap_deg)),
-                k + "branch": branch,
+                col("observability"): obs,
+                col("root_gap"): gap,
+                col("held"): held,
+                col("ambiguous"): float(gap < math.radians(self.params.ambiguous_gap_deg)),
+                col("branch"): branch,
             },
         )
 
@@ -577,7 +578,7 @@ class ClosedFormEstimator(_ChainEstimator):
                 M, g, float(cal.imu_s[i]), float(state.drift[i]), float(branch[i]), float(held[i])
             )
             for k, v in d.items():
-                diag[f"imu{i + 1}_{k}"] = v
+                diag[schema.imu_diagnostic(i + 1, k)] = v
             t_rel = segment_translation(q[:, i], cal.lengths[i])
             p = p + np.einsum("fab,fb->fa", R_prev, t_rel)
             R_prev = R_prev @ segment_rotation(q[:, i])
@@ -637,16 +638,15 @@ def _frame_table(
     L = cal.lengths if lengths is None else lengths[ok]
     if ok.any():
         tip[ok] = forward_kinematics(q[ok], L, cal.R_W_0).tip
-    cols: dict[str, Array] = {"t": recording.t}
+    cols: dict[str, Array] = {schema.T: recording.t}
     for i in range(n):
-        cols[f"seg{i + 1}_dx"] = q[:, i, 0]
-        cols[f"seg{i + 1}_dy"] = q[:, i, 1]
+        cols.update(zip(schema.est_q(i + 1), q[:, i].T, strict=True))
     for i in range(n):
-        cols[f"imu{i + 1}_drift"] = drift[:, i]
-    cols["tip_x"], cols["tip_y"], cols["tip_z"] = tip.T
+        cols[schema.est_drift(i + 1)] = drift[:, i]
+    cols.update(zip(schema.TIP, tip.T, strict=True))
     if lengths is not None:
         for i in range(n):
-            cols[f"seg{i + 1}_length"] = np.where(ok, lengths[:, i], np.nan)
+            cols[schema.est_length(i + 1)] = np.where(ok, lengths[:, i], np.nan)
     cols.update(diag)
-    cols["valid"] = ok.astype(float)
+    cols[schema.VALID] = ok.astype(float)
     return pd.DataFrame(cols)
