@@ -1,0 +1,113 @@
+"""Calibration (seed section V-B, conventions.md "Calibration", "Board twist").
+
+In the window ``t <= straight_until`` the robot is straight and drift-free, so IMU i truly has
+orientation ``R_W_0 R_mount_i``. Its reports ``R~_i`` are in its own heading reference (magnetic
+north as that sensor sees it); the left alignment
+
+    A_i = R_W_0 R_mount_i mean(R~_i)^T
+
+maps every later report into W: ``R~_W_imu_i(t) = A_i R~_i(t)``.
+
+The straight window cannot see a board twisted about the backbone (conventions.md, "Board
+twist"): there a twist equals a heading offset, which ``A_i`` absorbs. Two more kinds of window
+make the mounting observable, and :func:`calibrate` uses whichever the meta declares:
+
+``calibration.bends`` (:func:`estimate_twist_from_bends`)
+    Every segment bends only in a known plane of its own base frame. A board twisted by
+    ``psi_i`` sees the bend rotated by ``-psi_i``; base to tip, the twist that puts every bend
+    frame back into its plane is the estimate (mod 180 deg: a bend of either sign fits the plane,
+    so the twist nearest the declared mounting is taken, i.e. ``|psi_i| < 90 deg``).
+``calibration.mocap_until`` (:func:`estimate_mounting_from_mocap`)
+    The ``mc_seg{i}`` tip bodies give the true segment frames; each IMU's full mounting
+    ``R_mount_i`` and its alignment ``A_i`` solve ``R~_i = A_i^T R_W_Si R_mount_i`` in least
+    squares (alternating chordal means).
+
+Either way the mounting is replaced by the estimate and ``A_i`` recomputed with it, and every
+estimate carries a standard deviation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from ..recording import Recording
+from .mounting import estimate_mounting_from_mocap, estimate_twist_from_bends
+from .mounting_types import MountingEstimate
+from .tendons import TendonCalibration, calibrate_tendons
+from .window import (
+    MIN_WINDOW_FRAMES,
+    Calibration,
+    CalibrationError,
+    calibrate_window,
+    mean_rotation,
+    mocap_base,
+    orientation_sigma,
+    with_mountings,
+)
+
+__all__ = [
+    "CALIBRATION_METHODS",
+    "MIN_WINDOW_FRAMES",
+    "CalibrationError",
+    "Calibration",
+    "MountingEstimate",
+    "TendonCalibration",
+    "calibrate",
+    "calibrate_tendons",
+    "calibrate_window",
+    "estimate_mounting_from_mocap",
+    "estimate_twist_from_bends",
+    "mean_rotation",
+    "orientation_sigma",
+    "with_mountings",
+]
+
+CALIBRATION_METHODS = ("auto", "straight", "bends", "mocap")
+
+
+def calibrate(
+    recording: Recording, *, use_mocap_base: bool = False, method: str = "auto"
+) -> Calibration:
+    """Calibrate a recording as its ``meta.json`` declares.
+
+    The straight window (``calibration.straight_until``) always gives the alignments. With
+    ``method="auto"`` (the default, what ``pcc reprocess`` does) the board mountings are then
+    estimated from ``calibration.mocap_until`` if declared, else from ``calibration.bends`` if
+    declared, and the alignments recomputed with them; otherwise the declared mountings stand.
+
+    Parameters
+    ----------
+    recording : Recording
+    use_mocap_base : bool
+        Take ``R_W_0`` from the mean ``mc_base`` orientation over the straight window instead of
+        ``meta.json``'s ``base_orientation_wxyz``.
+    method : {"auto", "straight", "bends", "mocap"}
+        ``"straight"``: declared mountings only; ``"bends"``/``"mocap"``: that estimate (an
+        error if the meta does not declare its windows).
+
+    Returns
+    -------
+    Calibration
+        ``mounting`` holds the estimate (None for the declared mountings).
+    """
+    if method not in CALIBRATION_METHODS:
+        raise CalibrationError(
+            f"calibration method must be one of {CALIBRATION_METHODS}, got {method!r}"
+        )
+    mask = recording.calibration_mask
+    R_W_0 = mocap_base(recording, mask) if use_mocap_base else None
+    base = calibrate_window(recording.quat_wxyz[mask], recording.robot, R_W_0)
+    spec = recording.meta.calibration
+    tendons = recording.tendon_lengths()
+    tcal = None if tendons is None else calibrate_tendons(recording.robot, tendons[mask])
+    if method == "auto":
+        method = "mocap" if spec.mocap_until is not None else "bends" if spec.bends else "straight"
+    if method == "straight":
+        return replace(base, tendons=tcal)
+    if method == "mocap":
+        est = estimate_mounting_from_mocap(recording, base)
+    else:
+        est = estimate_twist_from_bends(recording, base)
+    robot = with_mountings(recording.robot, est.R_mount)
+    cal = calibrate_window(recording.quat_wxyz[mask], robot, base.R_W_0)
+    return replace(cal, mounting=est, tendons=tcal)

@@ -1,0 +1,47 @@
+"""The result of a mounting calibration (shared by :mod:`.window` and :mod:`.mounting`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["MountingEstimate"]
+
+
+@dataclass(frozen=True, eq=False)
+class MountingEstimate:
+    """Board mountings estimated beyond the straight window, with uncertainties.
+
+    Attributes
+    ----------
+    method : {"bends", "mocap"}
+        Which windows they come from.
+    R_mount : ndarray, shape (n, 3, 3)
+        Estimated mountings ``R_Si_imu``.
+    twist : ndarray, shape (n,)
+        Twist about the backbone relative to the declared mounting, rad:
+        ``R_mount_i = Exp(twist_i e_z) R_mount_declared_i`` for ``"bends"``; for ``"mocap"``
+        the z component of ``Log(R_mount_i R_mount_declared_i^T)``.
+    twist_std : ndarray, shape (n,)
+        Standard deviation of ``twist``, rad: ``"bends"``, the larger of the formal one (the
+        residual scatter, with the effective number of independent frames from its lag-1
+        autocorrelation) and a delete-one-block jackknife over time; ``"mocap"``, the
+        Gauss-Newton one.
+    rotation_std : ndarray, shape (n, 3)
+        ``"mocap"``: per-axis std of the full mounting, rad (``"bends"``: NaN but the z axis).
+    frames : ndarray of int, shape (n,)
+        Frames used per IMU.
+    residual_deg : ndarray, shape (n,)
+        RMS residual at the solution, deg (out-of-plane bend for ``"bends"``, orientation for
+        ``"mocap"``): a quality figure.
+    """
+
+    method: str
+    R_mount: NDArray[np.float64]
+    twist: NDArray[np.float64]
+    twist_std: NDArray[np.float64]
+    rotation_std: NDArray[np.float64]
+    frames: NDArray[np.int_]
+    residual_deg: NDArray[np.float64]
