@@ -123,86 +123,95 @@ class EKFEstimator(Estimator):
     def _step(
         self, state: EKFState, t: float, R_W_imu: Array, tendons: TendonReading | None = None
     ) -> tuple[EKFState, Estimate]:
-        cal = self.calibration
         p = self.params
-        n = cal.n
+        n = self.calibration.n
         kf = self._kf
         kf.x = state.x.reshape(-1, 1).copy()
         kf.P = state.P.copy()
         if math.isfinite(state.t):
-            dt = max(t - state.t, 1e-6)
-            phi = math.exp(-dt / p.torsion_time)
-            kf.F = np.diag([1.0] * (3 * n) + [phi] * n)
-            kf.Q = np.diag(
-                [p.q_walk**2 * dt] * (2 * n)
-                + [math.radians(p.drift_walk_deg) ** 2 * dt] * n
-                + list(self._torsion_var * (1.0 - phi * phi))
-            )
-            kf.predict()
+            self._predict(kf, max(t - state.t, 1e-6))
         gated = state.gated.copy()
         flags = np.zeros(n)
         jumps = np.zeros(n)
         reopened: list[int] = []  # drifts whose reading failed the gate but a jump would explain
-        for i in range(n):
-            # One IMU at a time: each is gated on its own innovation.
-            R_meas = R_W_imu[i]
-            H, e = self._linearize(kf.x[:, 0], R_meas, i)
-            if _nis(H, kf.P, self._R_blocks[i], e) > self._gate:
-                # Is it a drift jump (magnetometer loss)? Reopen this IMU's drift and look again.
-                P_jump = kf.P.copy()
-                j = 2 * n + i
-                P_jump[j, :] = 0.0
-                P_jump[:, j] = 0.0
-                P_jump[j, j] = math.radians(p.reset_drift_sigma_deg) ** 2
-                # One IMU's reading alone always fits some (q_i, theta_i): only persistence
-                # tells a jump from a glitch, so a jump is taken on its jump_after-th frame.
-                explained = _nis(H, P_jump, self._R_blocks[i], e) <= self._gate
-                if explained and gated[i] + 1 >= p.jump_after:
-                    kf.P = P_jump
-                    jumps[i] = 1.0
-                    gated[i] = 0
-                else:  # an outlier (or a jump not yet confirmed): skip the reading
-                    gated[i] += 1
-                    flags[i] = 1.0
-                    if explained:
-                        reopened.append(2 * n + i)
-                    continue
-            else:
-                gated[i] = 0
-            # The residual hook does the comparison on SO(3); z and Hx are placeholders.
-            y = e.reshape(3, 1)
-            kf.update(
-                np.zeros((3, 1)),
-                HJacobian=lambda x, H=H: H,
-                Hx=lambda x: np.zeros((3, 1)),
-                R=self._R_blocks[i],
-                residual=lambda z, hx, y=y: y,
-            )
+        for i in range(n):  # one IMU at a time: each is gated on its own innovation
+            verdict = self._imu_update(kf, R_W_imu[i], i, gated)
+            flags[i] = float(verdict in ("outlier", "reopened"))
+            jumps[i] = float(verdict == "jump")
+            if verdict == "reopened":
+                reopened.append(2 * n + i)
         if tendons is not None and p.tendon_q_sigma_deg > 0:
             self._tendon_update(kf, tendons)
         x = kf.x[:, 0].copy()
         P = 0.5 * (kf.P + kf.P.T)
-        q = x[: 2 * n].reshape(n, 2)
-        drift = x[2 * n : 3 * n]
         std = np.sqrt(np.clip(np.diag(P), 0.0, None))
         # While a possible jump waits for confirmation the drift is not known: say so.
         std[reopened] = math.radians(p.reset_drift_sigma_deg)
-        new = EKFState(t, x, P, gated)
         diag = {schema.imu_diagnostic(i + 1, "gated"): flags[i] for i in range(n)}
         diag |= {schema.imu_diagnostic(i + 1, "jump"): jumps[i] for i in range(n)}
         diag |= {schema.imu_diagnostic(i + 1, "torsion"): float(x[3 * n + i]) for i in range(n)}
-        return (
-            new,
-            Estimate(
-                t,
-                q.copy(),
-                drift.copy(),
-                None,  # step() fills it in, with the tendon lengths where they are used
-                q_std=std[: 2 * n].reshape(n, 2),
-                drift_std=std[2 * n : 3 * n],
-                diagnostics=diag,
-            ),
+        est = Estimate(
+            t,
+            x[: 2 * n].reshape(n, 2).copy(),
+            x[2 * n : 3 * n].copy(),
+            None,  # step() fills it in, with the tendon lengths where they are used
+            q_std=std[: 2 * n].reshape(n, 2),
+            drift_std=std[2 * n : 3 * n],
+            diagnostics=diag,
         )
+        return EKFState(t, x, P, gated), est
+
+    def _predict(self, kf: ExtendedKalmanFilter, dt: float) -> None:
+        """Random walks for q and drift, the torsion's mean-reverting process, over ``dt`` s."""
+        p = self.params
+        n = self.calibration.n
+        phi = math.exp(-dt / p.torsion_time)
+        kf.F = np.diag([1.0] * (3 * n) + [phi] * n)
+        kf.Q = np.diag(
+            [p.q_walk**2 * dt] * (2 * n)
+            + [math.radians(p.drift_walk_deg) ** 2 * dt] * n
+            + list(self._torsion_var * (1.0 - phi * phi))
+        )
+        kf.predict()
+
+    def _imu_update(self, kf: ExtendedKalmanFilter, R_meas: Array, i: int, gated: Array) -> str:
+        """Update with IMU i's reading unless the chi-square gate refuses it; ``gated`` (n,)
+        counts each IMU's consecutive refusals (updated in place: the caller's copy).
+
+        Returns ``"ok"``, ``"jump"`` (a persistent failure that a reopened drift explains: the
+        drift is reopened and the reading used), ``"reopened"`` (a jump would explain it, not yet
+        confirmed: skipped) or ``"outlier"`` (skipped).
+        """
+        p = self.params
+        n = self.calibration.n
+        H, e = self._linearize(kf.x[:, 0], R_meas, i)
+        verdict = "ok"
+        if _nis(H, kf.P, self._R_blocks[i], e) > self._gate:
+            # Is it a drift jump (magnetometer loss)? Reopen this IMU's drift and look again.
+            P_jump = kf.P.copy()
+            j = 2 * n + i
+            P_jump[j, :] = 0.0
+            P_jump[:, j] = 0.0
+            P_jump[j, j] = math.radians(p.reset_drift_sigma_deg) ** 2
+            # One IMU's reading alone always fits some (q_i, theta_i): only persistence tells a
+            # jump from a glitch, so a jump is taken on its jump_after-th frame.
+            explained = _nis(H, P_jump, self._R_blocks[i], e) <= self._gate
+            if not (explained and gated[i] + 1 >= p.jump_after):
+                gated[i] += 1
+                return "reopened" if explained else "outlier"
+            kf.P = P_jump
+            verdict = "jump"
+        gated[i] = 0
+        # The residual hook does the comparison on SO(3); z and Hx are placeholders.
+        y = e.reshape(3, 1)
+        kf.update(
+            np.zeros((3, 1)),
+            HJacobian=lambda x: H,
+            Hx=lambda x: np.zeros((3, 1)),
+            R=self._R_blocks[i],
+            residual=lambda z, hx: y,
+        )
+        return verdict
 
     def _tendon_update(self, kf: ExtendedKalmanFilter, tendons: TendonReading) -> None:
         """The tendons' least-squares q of each instrumented segment as a weak measurement of
