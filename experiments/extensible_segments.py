@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from pcc_estimation import evaluation as ev
+from pcc_estimation import schema
 from pcc_estimation.estimators import ESTIMATORS, make_estimator
 from pcc_estimation.simulate import SCENARIOS, DriftJump, simulate_recording
 
@@ -38,7 +39,7 @@ def run(
             rec = simulate_recording(
                 replace(base, shortening_per_rad=c, tendon_stretch_per_rad=st * 1e-3)
             )
-            cols = [f"gt_seg{i}_length" for i in range(1, rec.n + 1)]
+            cols = [schema.gt_length(i) for i in range(1, rec.n + 1)]
             short = 0.0
             if rec.has(*cols):
                 L = rec.frames[cols].to_numpy()

@@ -37,6 +37,7 @@ import numpy as np
 import pandas as pd
 
 from pcc_estimation import evaluation as ev
+from pcc_estimation import schema
 from pcc_estimation.calibration import calibrate
 from pcc_estimation.estimators import make_estimator
 from pcc_estimation.simulate import SCENARIOS, DriftJump, Scenario, simulate_recording
@@ -65,7 +66,7 @@ def recordings(quick: bool = False, mocap: bool = False) -> dict[str, Scenario]:
 
 def max_drift_step_deg(rec, df: pd.DataFrame, jumps: tuple[DriftJump, ...]) -> float:
     """Largest frame-to-frame change of any drift estimate, deg, outside 1 s after a true jump."""
-    cols = [f"imu{i}_drift" for i in range(1, rec.n + 1)]
+    cols = [schema.est_drift(i) for i in range(1, rec.n + 1)]
     steps = np.degrees(np.abs(np.diff(df[cols].to_numpy(float), axis=0)))
     near = np.zeros(len(steps), dtype=bool)
     for j in jumps:
@@ -81,7 +82,7 @@ def run(
     rows, twists = [], []
     for label, sc in scenarios.items():
         rec = simulate_recording(sc)
-        truth = rec.frames[[f"gt_imu{i}_twist" for i in range(1, rec.n + 1)]].to_numpy()[0]
+        truth = rec.frames[[schema.gt_twist(i) for i in range(1, rec.n + 1)]].to_numpy()[0]
         for method in methods:
             cal = calibrate(rec, method=method)
             if cal.mounting is not None:
