@@ -1,0 +1,84 @@
+"""The layering of ARCHITECTURE.md, checked on the source: what each package may import."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "pcc_estimation"
+
+#: Part of the package (a module or a subpackage, by its first name under pcc_estimation) ->
+#: parts it must not import. ``*`` means: nothing of the package but itself.
+FORBIDDEN: dict[str, set[str]] = {
+    "model": {"*"},
+    "schema": {"*"},
+    "errors": {"*"},
+    "recording": {"calibration", "estimators", "simulate", "evaluation", "live", "cli", "drivers"},
+    "calibration": {"estimators", "simulate", "evaluation", "live", "cli", "drivers"},
+    "estimators": {"simulate", "evaluation", "live", "cli", "drivers", "rosbag", "mocap"},
+    "simulate": {"estimators", "evaluation", "live", "cli", "drivers"},
+    "drivers": {"estimators", "calibration", "simulate", "evaluation", "live", "cli"},
+    "evaluation": {"live", "cli", "drivers", "simulate"},
+}
+#: Only the command line imports the command line.
+CLI_USERS = {"cli"}
+
+
+def _part(path: Path) -> str:
+    rel = path.relative_to(PACKAGE)
+    return rel.parts[0].removesuffix(".py")
+
+
+def _imports(path: Path) -> set[str]:
+    """First names under pcc_estimation that a module imports (relative or absolute)."""
+    tree = ast.parse(path.read_text())
+    depth = len(path.relative_to(PACKAGE).parts) - 1  # folders below pcc_estimation
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                up = node.level - 1  # from . = this folder
+                if up > depth:
+                    continue
+                base = list(path.relative_to(PACKAGE).parts[: depth - up])
+                names = base + (node.module.split(".") if node.module else [])
+                if names:
+                    out.add(names[0].removesuffix(".py"))
+                else:  # from .. import x: x is a part
+                    out.update(a.name for a in node.names)
+            elif node.module and node.module.startswith("pcc_estimation."):
+                out.add(node.module.split(".")[1])
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("pcc_estimation."):
+                    out.add(a.name.split(".")[1])
+    return out
+
+
+MODULES = sorted(p for p in PACKAGE.rglob("*.py") if "__pycache__" not in p.parts)
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_layers(path):
+    part = _part(path)
+    imported = _imports(path) - {part}
+    rule = FORBIDDEN.get(part, set())
+    if "*" in rule:
+        assert not imported, f"{part} imports {sorted(imported)}"
+    else:
+        assert not imported & rule, f"{part} imports {sorted(imported & rule)}"
+    if part not in CLI_USERS:
+        assert "cli" not in imported, f"{part} imports the command line"
+
+
+def test_factors_use_only_the_model():
+    for path in (ROOT / "factors").glob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith(
+                "pcc_estimation"
+            ):
+                assert node.module.startswith("pcc_estimation.model"), (path, node.module)
