@@ -1,0 +1,311 @@
+"""``meta.json``: the geometry of the robot, the rate and the calibration windows, validated."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..model.so3 import quat_wxyz_to_matrix
+from ..schema import FORMAT
+from ..schema import MIN_QUAT_NORM as _MIN_QUAT_NORM
+from .checks import ABSURD, RecordingError
+
+
+@dataclass(frozen=True)
+class TendonSpec:
+    """One tendon of a segment (conventions.md, "Tendons")."""
+
+    column: str  # frames.csv column with its length, m
+    angle_deg: float  # angle in the segment base frame's xy-plane, deg
+    radius: float  # distance from the backbone, m
+
+
+@dataclass(frozen=True)
+class SegmentSpec:
+    """Geometry of one segment and its IMU."""
+
+    length: float  # backbone length L, m
+    imu_s: float = 1.0  # arc fraction of the IMU, in (0, 1]
+    imu_mount_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # R_Si_imu
+    tendons: tuple[TendonSpec, ...] = ()
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Geometry of the whole chain."""
+
+    segments: tuple[SegmentSpec, ...]
+    base_orientation_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # R_W_0
+
+    @property
+    def n(self) -> int:
+        """Number of segments (and IMUs)."""
+        return len(self.segments)
+
+    @property
+    def lengths(self) -> NDArray[np.float64]:
+        """Segment lengths, shape (n,), m."""
+        return np.array([s.length for s in self.segments])
+
+    @property
+    def total_length(self) -> float:
+        """Sum of segment lengths, m."""
+        return float(self.lengths.sum())
+
+    @property
+    def imu_s(self) -> NDArray[np.float64]:
+        """IMU arc fractions, shape (n,)."""
+        return np.array([s.imu_s for s in self.segments])
+
+    @property
+    def R_W_0(self) -> NDArray[np.float64]:
+        """Base orientation, shape (3, 3)."""
+        return quat_wxyz_to_matrix(self.base_orientation_wxyz)
+
+    @property
+    def R_mount(self) -> NDArray[np.float64]:
+        """Board mountings ``R_Si_imu``, shape (n, 3, 3)."""
+        return quat_wxyz_to_matrix(np.array([s.imu_mount_wxyz for s in self.segments]))
+
+
+@dataclass(frozen=True)
+class BendWindow:
+    """A window ``start < t <= end`` of bends in a known plane (``calibration.bends``)."""
+
+    start: float  # s
+    end: float  # s
+    plane_deg: float  # azimuth of the bending plane in each segment's base frame, deg
+
+
+@dataclass(frozen=True)
+class CalibrationSpec:
+    """Calibration windows of a recording."""
+
+    straight_until: float  # frames with t <= this are straight and drift-free, s
+    bends: tuple[BendWindow, ...] = ()
+    mocap_until: float | None = None  # s; mc_seg{i} bodies valid up to here
+
+
+@dataclass(frozen=True)
+class Meta:
+    """Contents of ``meta.json``. Unknown keys are kept in ``extra`` and written back."""
+
+    rate_hz: float  # nominal frame rate, Hz
+    robot: RobotSpec
+    calibration: CalibrationSpec
+    name: str = ""
+    units: dict[str, str] = field(
+        default_factory=lambda: {"length": "m", "angle": "rad", "time": "s"}
+    )
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary in the ``pcc-recording/1`` layout."""
+        segs = []
+        for s in self.robot.segments:
+            d: dict[str, Any] = {
+                "length": s.length,
+                "imu_s": s.imu_s,
+                "imu_mount_wxyz": list(s.imu_mount_wxyz),
+            }
+            if s.tendons:
+                d["tendons"] = [
+                    {"column": t.column, "angle_deg": t.angle_deg, "radius": t.radius}
+                    for t in s.tendons
+                ]
+            segs.append(d)
+        cal = self.calibration
+        out: dict[str, Any] = {
+            "format": FORMAT,
+            "name": self.name,
+            "rate_hz": self.rate_hz,
+            "robot": {
+                "base_orientation_wxyz": list(self.robot.base_orientation_wxyz),
+                "segments": segs,
+            },
+            "calibration": {
+                "straight_until": cal.straight_until,
+                "bends": [
+                    {"from": b.start, "to": b.end, "plane_deg": b.plane_deg} for b in cal.bends
+                ],
+                "mocap_until": cal.mocap_until,
+            },
+            "units": dict(self.units),
+        }
+        # Unknown keys are carried through, but never over the ones this format defines.
+        out.update({k: v for k, v in self.extra.items() if k not in out})
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "meta.json") -> Meta:
+        """Parse and validate a ``meta.json`` dictionary; errors name ``source`` and the key."""
+        return _parse_meta(d, source)
+
+
+def _err(source: str, msg: str) -> RecordingError:
+    return RecordingError(f"{source}: {msg}")
+
+
+def _show(x: Any) -> str:
+    """``repr`` of a JSON value for a message, cut to one short line."""
+    text = repr(x)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _number(x: Any, source: str, key: str, positive: bool = False, kind: str = "value") -> float:
+    try:
+        ok = not isinstance(x, bool) and isinstance(x, int | float) and math.isfinite(x)
+    except OverflowError:  # an integer too large for a float
+        ok = False
+    if not ok:
+        raise _err(source, f"{key} must be a finite number, got {_show(x)}")
+    if abs(x) >= ABSURD[kind]:
+        raise _err(source, f"{key} = {x:g} is absurd (|{key}| must be below {ABSURD[kind]:g})")
+    if positive and x <= 0:
+        raise _err(source, f"{key} must be positive, got {x!r}")
+    return float(x)
+
+
+def _list(x: Any, source: str, key: str) -> list[Any]:
+    """An optional list (absent or null: empty)."""
+    if x is None:
+        return []
+    if not isinstance(x, list):
+        raise _err(source, f"{key} must be a list, got {_show(x)}")
+    return x
+
+
+def _quat(x: Any, source: str, key: str) -> tuple[float, float, float, float]:
+    if not isinstance(x, list | tuple) or len(x) != 4:
+        raise _err(source, f"{key} must be a list of 4 numbers (w, x, y, z), got {x!r}")
+    vals = tuple(_number(v, source, key) for v in x)
+    norm = math.sqrt(sum(v * v for v in vals))
+    if norm < _MIN_QUAT_NORM:
+        raise _err(source, f"{key} is a zero quaternion")
+    return tuple(v / norm for v in vals)  # type: ignore[return-value]
+
+
+def _parse_meta(d: Any, source: str) -> Meta:
+    if not isinstance(d, dict):
+        raise _err(source, "top level must be a JSON object")
+    fmt = d.get("format")
+    if fmt != FORMAT:
+        raise _err(source, f"format must be {FORMAT!r}, got {_show(fmt)}")
+    name = d.get("name", "")
+    if not isinstance(name, str):
+        raise _err(source, f"name must be a string, got {_show(name)}")
+    known = {"format", "name", "rate_hz", "robot", "calibration", "units"}
+    if "rate_hz" not in d:
+        raise _err(source, "missing key rate_hz")
+    rate = _number(d["rate_hz"], source, "rate_hz", positive=True)
+    robot = d.get("robot")
+    if not isinstance(robot, dict):
+        raise _err(source, "missing object robot")
+    segs_in = robot.get("segments")
+    if not isinstance(segs_in, list) or not segs_in:
+        raise _err(source, "robot.segments must be a non-empty list")
+    segs = []
+    for i, s in enumerate(segs_in, start=1):
+        key = f"robot.segments[{i - 1}]"
+        if not isinstance(s, dict) or "length" not in s:
+            raise _err(source, f"{key} must be an object with a length")
+        length = _number(s["length"], source, f"{key}.length", positive=True)
+        imu_s = _number(s.get("imu_s", 1.0), source, f"{key}.imu_s")
+        if not 0.0 < imu_s <= 1.0:
+            raise _err(source, f"{key}.imu_s must be in (0, 1], got {imu_s}")
+        mount = _quat(s.get("imu_mount_wxyz", [1, 0, 0, 0]), source, f"{key}.imu_mount_wxyz")
+        tendons = []
+        for j, t in enumerate(_list(s.get("tendons"), source, f"{key}.tendons")):
+            tkey = f"{key}.tendons[{j}]"
+            if not isinstance(t, dict) or not isinstance(t.get("column"), str):
+                raise _err(source, f"{tkey} must be an object with a column name")
+            _unsupported_routing(t, i, source, tkey)
+            tendons.append(
+                TendonSpec(
+                    column=t["column"],
+                    angle_deg=_number(t.get("angle_deg"), source, f"{tkey}.angle_deg"),
+                    radius=_number(t.get("radius"), source, f"{tkey}.radius", positive=True),
+                )
+            )
+        segs.append(SegmentSpec(length, imu_s, mount, tuple(tendons)))
+    base = _quat(
+        robot.get("base_orientation_wxyz", [1, 0, 0, 0]), source, "robot.base_orientation_wxyz"
+    )
+    cal = d.get("calibration")
+    if not isinstance(cal, dict) or "straight_until" not in cal:
+        raise _err(source, "missing calibration.straight_until")
+    straight = _number(cal["straight_until"], source, "calibration.straight_until", kind="time")
+    bends = []
+    for j, b in enumerate(_list(cal.get("bends"), source, "calibration.bends")):
+        bkey = f"calibration.bends[{j}]"
+        if not isinstance(b, dict):
+            raise _err(source, f"{bkey} must be an object")
+        start = _number(b.get("from"), source, f"{bkey}.from", kind="time")
+        end = _number(b.get("to"), source, f"{bkey}.to", kind="time")
+        if end <= start:
+            raise _err(source, f"{bkey}: 'to' ({end}) must be after 'from' ({start})")
+        bends.append(
+            BendWindow(start, end, _number(b.get("plane_deg"), source, f"{bkey}.plane_deg"))
+        )
+    mocap_until = cal.get("mocap_until")
+    if mocap_until is not None:
+        mocap_until = _number(mocap_until, source, "calibration.mocap_until", kind="time")
+    units = d.get("units") or {"length": "m", "angle": "rad", "time": "s"}
+    if not isinstance(units, dict) or not all(isinstance(v, str) for v in units.values()):
+        raise _err(source, f"units must be an object of strings, got {_show(units)}")
+    return Meta(
+        rate_hz=rate,
+        robot=RobotSpec(tuple(segs), base),
+        calibration=CalibrationSpec(straight, tuple(bends), mocap_until),
+        name=name,
+        units=dict(units),
+        extra={k: v for k, v in d.items() if k not in known},
+    )
+
+
+def _unsupported_routing(t: dict[str, Any], segment: int, source: str, key: str) -> None:
+    """``from_segment`` and ``gain`` (recording-format.md) are read but only their defaults are
+    modelled: anything else would silently give wrong lengths, so it is refused."""
+    if "from_segment" in t:
+        a = t["from_segment"]
+        if isinstance(a, bool) or not isinstance(a, int) or not 1 <= a <= segment:
+            raise _err(source, f"{key}.from_segment must be an integer in 1..{segment}, got {a!r}")
+        if a != segment:
+            raise _err(
+                source,
+                f"{key}.from_segment = {a}: tendons routed over several segments are not "
+                "supported by this version",
+            )
+    if "gain" in t and _number(t["gain"], source, f"{key}.gain") != 1.0:
+        raise _err(source, f"{key}.gain = {t['gain']!r}: only gain 1 is supported by this version")
+
+
+def read_meta(path: str | Path) -> Meta:
+    """Read and validate ``meta.json`` (a folder or the file itself)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "meta.json"
+    if not path.exists():
+        raise RecordingError(f"{path}: no such file")
+    try:
+        d = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise RecordingError(f"{path}: not UTF-8 text ({_decode_problem(e)})") from None
+    except json.JSONDecodeError as e:
+        where = f"line {e.lineno}, column {e.colno}"
+        raise RecordingError(f"{path}: not valid JSON ({where}: {e.msg})") from None
+    except RecursionError:
+        raise RecordingError(f"{path}: not valid JSON (nested too deeply)") from None
+    return _parse_meta(d, str(path))
+
+
+def _decode_problem(e: UnicodeDecodeError) -> str:
+    bad = e.object[e.start : e.start + 1].hex()
+    hint = " (UTF-16? save it as UTF-8)" if e.object[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
+    return f"byte 0x{bad} at offset {e.start}{hint}"
