@@ -19,7 +19,8 @@ import pandas as pd
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
-from .kinematics import log_so3, quat_wxyz_to_matrix
+from . import schema
+from .model.so3 import log_so3, quat_wxyz_to_matrix
 from .recording import Recording, RecordingError, check_body
 
 __all__ = [
@@ -70,15 +71,34 @@ def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody
     path = Path(path)
     if up_axis not in ("y", "z"):
         raise ValueError(f"up_axis must be 'y' or 'z', got {up_axis!r}")
+    rows = _read_rows(path)
+    axis_row, (types, names, cats, axes) = _header(rows, path)
+    data = rows[axis_row + 1 :]
+    if not data:
+        raise RecordingError(f"{path}: no data rows after the header")
+    table = _numbers(data, len(axes), axis_row, path)
+    t = table[:, 1]
+    bodies = _body_columns(types, names, cats, axes, path)
+    conv = _Y_UP if up_axis == "y" else np.eye(3)
+    return {name: _rigid_body(name, cols, table, t, conv, path) for name, cols in bodies.items()}
+
+
+def _read_rows(path: Path) -> list[list[str]]:
+    """Every row of the export as text; unreadable files are a :class:`RecordingError`."""
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
+            return list(csv.reader(fh))
     except OSError as e:
         raise RecordingError(f"{path}: cannot read ({e})") from None
     except UnicodeDecodeError as e:
         raise RecordingError(f"{path}: not UTF-8 text (byte at offset {e.start})") from None
     except csv.Error as e:
         raise RecordingError(f"{path}: malformed CSV ({e})") from None
+
+
+def _header(rows: list[list[str]], path: Path) -> tuple[int, tuple[list[str], ...]]:
+    """The axis row's index and the ``Type``, ``Name``, category and axis rows, each padded to
+    the axis row's width (a row that stops early is blank to the end)."""
     for key in ("Type", "Name"):
         if key not in {c.strip() for r in rows[:12] for c in r[:3]}:
             raise RecordingError(f"{path}: not a Motive CSV export (no {key!r} header row)")
@@ -90,13 +110,14 @@ def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody
     cat_row = axis_row - 1
     width = len(rows[axis_row])
 
-    def padded(row: list[str]) -> list[str]:  # a row that stops early is blank to the end
+    def padded(row: list[str]) -> list[str]:
         return [c.strip() for c in row[:width]] + [""] * (width - len(row))
 
-    types, names, cats, axes = (padded(rows[i]) for i in (type_row, name_row, cat_row, axis_row))
-    data = rows[axis_row + 1 :]
-    if not data:
-        raise RecordingError(f"{path}: no data rows after the header")
+    return axis_row, tuple(padded(rows[i]) for i in (type_row, name_row, cat_row, axis_row))
+
+
+def _numbers(data: list[list[str]], width: int, axis_row: int, path: Path) -> Array:
+    """The data rows as floats, shape (rows, width); blank cells (occlusions) are NaN."""
     table = np.full((len(data), width), np.nan)
     for r, row in enumerate(data):
         for c in range(min(width, len(row))):
@@ -108,9 +129,15 @@ def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody
                     raise RecordingError(
                         f"{path}: row {axis_row + r + 2}, column {c + 1}: not a number ({cell!r})"
                     ) from None
-    t = table[:, 1]
+    return table
+
+
+def _body_columns(
+    types: list[str], names: list[str], cats: list[str], axes: list[str], path: Path
+) -> dict[str, dict[str, int]]:
+    """Rigid body name -> ``{"Rotation_X": column, ...}``, in the export's order."""
     bodies: dict[str, dict[str, int]] = {}
-    for c in range(2, width):
+    for c in range(2, len(axes)):
         if types[c] != "Rigid Body":
             continue
         if not names[c]:
@@ -125,25 +152,28 @@ def read_motive_csv(path: str | Path, up_axis: str = "y") -> dict[str, RigidBody
             f"{path}: no rigid body in the export{has}; export rigid bodies "
             "(Rotation Type: Quaternion)"
         )
-    out = {}
-    conv = _Y_UP if up_axis == "y" else np.eye(3)
-    for name, cols in bodies.items():
-        need = [f"Rotation_{a}" for a in "XYZW"] + [f"Position_{a}" for a in "XYZ"]
-        if not all(k in cols for k in need):
-            raise RecordingError(
-                f"{path}: rigid body {name!r} lacks quaternion rotation or position columns "
-                "(export with Rotation Type: Quaternion)"
-            )
-        q_xyzw = table[:, [cols[f"Rotation_{a}"] for a in "XYZW"]]
-        p = table[:, [cols[f"Position_{a}"] for a in "XYZ"]] @ conv.T
-        ok = np.isfinite(q_xyzw).all(axis=1) & np.isfinite(p).all(axis=1)
-        quat = np.full((len(t), 4), np.nan)
-        if ok.any():
-            R = conv @ Rotation.from_quat(q_xyzw[ok]).as_matrix() @ conv.T
-            quat[ok] = Rotation.from_matrix(R).as_quat(canonical=True, scalar_first=True)
-        p[~ok] = np.nan
-        out[name] = RigidBody(name, t, p, quat, str(path))
-    return out
+    return bodies
+
+
+def _rigid_body(
+    name: str, cols: dict[str, int], table: Array, t: Array, conv: Array, path: Path
+) -> RigidBody:
+    """One body's track in W (``conv``: Motive's axes to W); NaN rows where occluded."""
+    need = [f"Rotation_{a}" for a in "XYZW"] + [f"Position_{a}" for a in "XYZ"]
+    if not all(k in cols for k in need):
+        raise RecordingError(
+            f"{path}: rigid body {name!r} lacks quaternion rotation or position columns "
+            "(export with Rotation Type: Quaternion)"
+        )
+    q_xyzw = table[:, [cols[f"Rotation_{a}"] for a in "XYZW"]]
+    p = table[:, [cols[f"Position_{a}"] for a in "XYZ"]] @ conv.T
+    ok = np.isfinite(q_xyzw).all(axis=1) & np.isfinite(p).all(axis=1)
+    quat = np.full((len(t), 4), np.nan)
+    if ok.any():
+        R = conv @ Rotation.from_quat(q_xyzw[ok]).as_matrix() @ conv.T
+        quat[ok] = Rotation.from_matrix(R).as_quat(canonical=True, scalar_first=True)
+    p[~ok] = np.nan
+    return RigidBody(name, t, p, quat, str(path))
 
 
 def resample_track(
@@ -287,10 +317,8 @@ def mocap_columns(
                 f"{rb.source}: rigid body {motive_name!r} ({body}) covers none of the "
                 f"{len(recording)} frames of {recording.source}: {why}"
             )
-        for a, col in zip("xyz", p.T, strict=True):
-            cols[f"mc_{body}_{a}"] = col
-        for a, col in zip("wxyz", q.T, strict=True):
-            cols[f"mc_{body}_q{a}"] = col
+        cols.update(zip(schema.mc_position(body), p.T, strict=True))
+        cols.update(zip(schema.mc_quat(body), q.T, strict=True))
     return pd.DataFrame(cols)
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from .. import schema
 from ..estimators.base import estimate_columns
 from ..model.pcc import forward_kinematics
 from ..model.so3 import quat_wxyz_to_matrix, wrap_angle
@@ -43,7 +44,7 @@ def estimate_q(est: pd.DataFrame, n: int) -> Array:
     ndarray, shape (frames, n, 2)
         ``q_hat``, rad; NaN in rows of bad frames.
     """
-    cols = [f"seg{i}_d{a}" for i in range(1, n + 1) for a in "xy"]
+    cols = [c for i in range(1, n + 1) for c in schema.est_q(i)]
     return est[cols].to_numpy(float).reshape(len(est), n, 2)
 
 
@@ -61,7 +62,7 @@ def estimate_drift(est: pd.DataFrame, n: int) -> Array:
     ndarray, shape (frames, n)
         ``theta_hat_i``, rad, about the world z axis (conventions.md, "Drift").
     """
-    return est[[f"imu{i}_drift" for i in range(1, n + 1)]].to_numpy(float)
+    return est[[schema.est_drift(i) for i in range(1, n + 1)]].to_numpy(float)
 
 
 def estimate_lengths(est: pd.DataFrame, nominal: Sequence[float] | Array) -> Array:
@@ -81,7 +82,7 @@ def estimate_lengths(est: pd.DataFrame, nominal: Sequence[float] | Array) -> Arr
     nominal = np.asarray(nominal, dtype=float)
     out = np.broadcast_to(nominal, (len(est), len(nominal))).copy()
     for i in range(1, len(nominal) + 1):
-        col = f"seg{i}_length"
+        col = schema.est_length(i)
         if col in est.columns:
             out[:, i - 1] = est[col].to_numpy(float)
     return out
@@ -115,19 +116,19 @@ def check_estimates(est: pd.DataFrame, rec: Recording, source: str = "estimates"
     if missing:
         more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
         raise RecordingError(f"{source}: missing column {missing[0]}{more}")
-    extra = f"seg{n + 1}_dx"
+    extra = schema.est_q(n + 1)[0]
     if extra in est.columns:
         raise RecordingError(
             f"{source}: has column {extra} but recording {_rec_name(rec)} has {n} segments"
         )
-    for c in required_columns(n) + [f"seg{i}_length" for i in range(1, n + 1)]:
+    for c in required_columns(n) + [schema.est_length(i) for i in range(1, n + 1)]:
         if c in est.columns and not pd.api.types.is_numeric_dtype(est[c]):
             raise RecordingError(f"{source}: column {c} is not numeric")
     if len(est) != len(rec):
         raise RecordingError(
             f"{source}: {len(est)} rows but recording {_rec_name(rec)} has {len(rec)} frames"
         )
-    t_est = est["t"].to_numpy(float)
+    t_est = est[schema.T].to_numpy(float)
     same = np.isclose(t_est, rec.t, rtol=0.0, atol=_T_ATOL) | (np.isnan(t_est) & np.isnan(rec.t))
     if not same.all():
         r = int(np.flatnonzero(~same)[0])
@@ -179,7 +180,7 @@ def _truth(rec: Recording) -> _Truth:
     drift = rec.gt_drift()
     if q is not None:
         # Simulated extensible segments carry their true lengths (gt_seg{i}_length).
-        gt_len = [f"gt_seg{i}_length" for i in range(1, n + 1)]
+        gt_len = [schema.gt_length(i) for i in range(1, n + 1)]
         lengths = rec.frames[gt_len].to_numpy(float) if rec.has(*gt_len) else rec.robot.lengths
         pose = forward_kinematics(q, lengths, rec.robot.R_W_0)
         return _Truth(
@@ -297,7 +298,7 @@ def frame_errors(rec: Recording, est: pd.DataFrame) -> pd.DataFrame:
     truth = _truth(rec)
     n = rec.n
     ok, p_hat, R_hat = _estimated_pose(rec, est, truth)
-    out: dict[str, Any] = {"t": rec.t}
+    out: dict[str, Any] = {schema.T: rec.t}
     tip = np.linalg.norm(p_hat[:, -1] - truth.p_W_i[:, -1], axis=-1)
     out["tip_err_m"] = tip
     out["tip_err_pct"] = 100.0 * tip / rec.robot.total_length
@@ -371,7 +372,7 @@ def summarize(errors: pd.DataFrame, rec: Recording, since: float | None = None) 
         Means over no frame are NaN.
     """
     since = rec.meta.calibration.straight_until if since is None else float(since)
-    t = errors["t"].to_numpy(float)
+    t = errors[schema.T].to_numpy(float)
     window = ~(t <= since)
     tip = errors["tip_err_m"].to_numpy(float)
     used = window & np.isfinite(tip)

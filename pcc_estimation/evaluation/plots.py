@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from .. import schema
 from ..model.pcc import backbone_points
 from ..output import atomic_write
 from ..recording import Recording
@@ -87,7 +88,7 @@ def plot_tip_error(
     for color, (label, errors) in zip(
         _colors(len(errors_by_estimator)), errors_by_estimator.items(), strict=True
     ):
-        ax.plot(errors["t"], errors["tip_err_pct"], color=color, lw=1.0, label=label)
+        ax.plot(errors[schema.T], errors["tip_err_pct"], color=color, lw=1.0, label=label)
     if log:
         ax.set_yscale("log")
     ax.set_xlabel("t [s]")
@@ -128,8 +129,8 @@ def plot_drift(
         if truth is not None:
             ax.plot(rec.t, np.degrees(truth[:, i - 1]), color="k", lw=2.5, alpha=0.7, label="truth")
         for color, (label, est) in zip(colors, estimates_by_estimator.items(), strict=True):
-            theta = est[f"imu{i}_drift"].to_numpy(float)
-            ax.plot(est["t"], np.degrees(theta), color=color, lw=1.0, label=label)
+            theta = est[schema.est_drift(i)].to_numpy(float)
+            ax.plot(est[schema.T], np.degrees(theta), color=color, lw=1.0, label=label)
         ax.set_ylabel(f"IMU {i} drift [deg]")
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="best", fontsize="small")
@@ -176,8 +177,8 @@ def plot_q(
                     label="truth",
                 )
             for color, (label, est) in zip(colors, estimates_by_estimator.items(), strict=True):
-                v = est[f"seg{i}_d{a}"].to_numpy(float)
-                ax.plot(est["t"], np.degrees(v), color=color, lw=1.0, label=label)
+                v = est[schema.est_q(i)[k]].to_numpy(float)
+                ax.plot(est[schema.T], np.degrees(v), color=color, lw=1.0, label=label)
             ax.set_ylabel(f"seg {i} d{a} [deg]")
             ax.grid(True, alpha=0.3)
     axes[0, 0].legend(loc="best", fontsize="small")
@@ -240,7 +241,7 @@ def plot_shapes(
         q = estimate_q(est, rec.n)
         lengths = estimate_lengths(est, rec.robot.lengths)
         shapes[label] = (_estimate_ok(rec, est, q, lengths) & base_ok, q, lengths)
-    gt_len = [f"gt_seg{i}_length" for i in range(1, rec.n + 1)]
+    gt_len = [schema.gt_length(i) for i in range(1, rec.n + 1)]
     truth_lengths = (
         rec.frames[gt_len].to_numpy(float)
         if rec.has(*gt_len)

@@ -6,6 +6,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -18,6 +19,7 @@ from ..recording import (
     Recording,
     write_recording,
 )
+from ..schema import T
 from .messages import format_ros_time
 from .reader import Track, read_tracks
 from .specs import Array, RosbagError, Stamp, StreamSpec, _check_specs
@@ -74,7 +76,7 @@ def resample_tracks(
             f"{rate_hz:g} Hz"
         )
     t = np.arange(n) / rate_hz
-    cols: dict[str, Array] = {"t": t}
+    cols: dict[str, Array] = {T: t}
     for tr in tracks:
         # Integer nanoseconds relative to the grid start: exact before the conversion to float.
         ts = (tr.stamp_ns - start).astype(np.float64) / 1e9
@@ -164,19 +166,45 @@ def import_rosbag(
         msg_defs=msg_defs,
     )
     t0_ns, frames = resample_tracks(tracks, meta.rate_hz, max_gap=max_gap)
-    if frames["t"].iloc[-1] < meta.calibration.straight_until:
+    notes += _notes_on(frames, meta, tracks)
+    blank = {tr.spec.name: int(frames[tr.spec.columns[-1]].isna().sum()) for tr in tracks}
+    meta = Meta(
+        rate_hz=meta.rate_hz,
+        robot=meta.robot,
+        calibration=meta.calibration,
+        name=meta.name or Path(bags[0]).stem,
+        units=meta.units,
+        extra={**meta.extra, "source": _source(bags, t0_ns, stamp, tracks)},
+    )
+    # Validate before writing, so a bad import leaves no folder behind.
+    Recording.from_frames(meta, frames, skip_bad=True, source=str(Path(out_dir) / "frames.csv"))
+    path = write_recording(out_dir, meta, frames, force=force)
+    return ImportResult(path, meta, frames, t0_ns, tracks, notes, blank)
+
+
+def _notes_on(frames: pd.DataFrame, meta: Meta, tracks: Sequence[Track]) -> list[str]:
+    """What the user should know about the resampled frames: a calibration window past the end,
+    motion capture in several frames."""
+    notes = []
+    if frames[T].iloc[-1] < meta.calibration.straight_until:
         notes.append(
             f"calibration.straight_until ({meta.calibration.straight_until:g} s) is after the "
-            f"last frame ({frames['t'].iloc[-1]:g} s)"
+            f"last frame ({frames[T].iloc[-1]:g} s)"
         )
-    blank = {tr.spec.name: int(frames[tr.spec.columns[-1]].isna().sum()) for tr in tracks}
     frame_ids = {tr.frame_id for tr in tracks if tr.spec.kind != "imu" and tr.frame_id}
     if len(frame_ids) > 1:
         notes.append(
             f"motion-capture streams are in different frames ({', '.join(sorted(frame_ids))}); "
             "all are taken as W"
         )
-    source = {
+    return notes
+
+
+def _source(
+    bags: Sequence[str | Path], t0_ns: int, stamp: Stamp, tracks: Sequence[Track]
+) -> dict[str, Any]:
+    """The meta's ``source``: the bag(s), the ROS time of ``t = 0``, the stamps and the streams."""
+    return {
         "rosbag": [str(b) for b in bags],
         "t0_ros": t0_ns / 1e9,
         "t0_ros_ns": t0_ns,
@@ -194,15 +222,3 @@ def import_rosbag(
             for tr in tracks
         },
     }
-    meta = Meta(
-        rate_hz=meta.rate_hz,
-        robot=meta.robot,
-        calibration=meta.calibration,
-        name=meta.name or Path(bags[0]).stem,
-        units=meta.units,
-        extra={**meta.extra, "source": source},
-    )
-    # Validate before writing, so a bad import leaves no folder behind.
-    Recording.from_frames(meta, frames, skip_bad=True, source=str(Path(out_dir) / "frames.csv"))
-    path = write_recording(out_dir, meta, frames, force=force)
-    return ImportResult(path, meta, frames, t0_ns, tracks, notes, blank)

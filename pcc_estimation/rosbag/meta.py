@@ -144,6 +144,26 @@ def build_meta(
     robot = d.setdefault("robot", {})
     if not isinstance(robot, dict):
         raise RosbagError(f"{source}: robot must be a mapping")
+    _set_segments(robot, n_imus, lengths, imu_s, source, where)
+    if rate_hz is not None:
+        d["rate_hz"] = rate_hz
+    if "rate_hz" not in d:
+        raise RosbagError(f"no frame rate: give --rate HZ or rate_hz in --geometry{where}")
+    _set_calibration(d, straight_until, mocap_until, source, where)
+    if name is not None:
+        d["name"] = name
+    return Meta.from_dict(d, source)
+
+
+def _set_segments(
+    robot: dict[str, Any],
+    n_imus: int,
+    lengths: Sequence[float] | None,
+    imu_s: Sequence[float] | None,
+    source: str,
+    where: str,
+) -> None:
+    """``robot["segments"]`` with ``lengths`` and ``imu_s`` applied; one segment per IMU."""
     segs = robot.get("segments")
     if lengths is not None:
         if isinstance(segs, list) and segs and len(segs) != len(lengths):
@@ -171,10 +191,16 @@ def build_meta(
         raise RosbagError(
             f"{n_imus} IMU stream(s) for {len(segs)} segment(s){where}: segment i has IMU i"
         )
-    if rate_hz is not None:
-        d["rate_hz"] = rate_hz
-    if "rate_hz" not in d:
-        raise RosbagError(f"no frame rate: give --rate HZ or rate_hz in --geometry{where}")
+
+
+def _set_calibration(
+    d: dict[str, Any],
+    straight_until: float | None,
+    mocap_until: float | None,
+    source: str,
+    where: str,
+) -> None:
+    """``d["calibration"]`` with the windows given applied; ``straight_until`` is required."""
     cal = d.setdefault("calibration", {})
     if not isinstance(cal, dict):
         raise RosbagError(f"{source}: calibration must be a mapping")
@@ -187,6 +213,3 @@ def build_meta(
             "no calibration window: give --straight-until S or calibration.straight_until in "
             f"--geometry{where}"
         )
-    if name is not None:
-        d["name"] = name
-    return Meta.from_dict(d, source)

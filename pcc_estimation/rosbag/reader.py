@@ -377,45 +377,7 @@ def read_tracks(
         plans, accs, notes = _plan(reader, fallback, specs, stamp)
         conns = [c for c in reader.connections if c.topic in plans]
         for conn, recv_ns, raw in _read_messages(reader, conns, paths):
-            plan = plans[conn.topic]
-            plan.count += 1
-            try:
-                msg = reader.deserialize(raw, conn.msgtype)
-            except Exception as e:  # corrupt data: rosbags raises several types
-                raise RosbagError(
-                    f"{_bag_of(conn, paths)}: {conn.topic} message {plan.count}: cannot decode "
-                    f"{conn.msgtype} ({_one_line(e)})"
-                ) from e
-            header = plan.header(msg) if plan.header is not None else None
-            if plan.use_header:
-                ns = int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-            else:
-                ns = int(recv_ns)
-            sel = ""
-            if plan.id_get is not None:
-                key = plan.id_get(msg)
-                key = key.item() if hasattr(key, "item") else key  # numpy scalar -> Python
-                sel = f" ({plan.id_field} {key!r})"
-                targets = plan.by_id.get(key)
-                if targets is None:
-                    plan.unmapped[key] = plan.unmapped.get(key, 0) + 1
-                    if ignore_unmapped:
-                        continue
-                    mapped = ", ".join(
-                        f"{k!r} -> {'+'.join(a.spec.name for a in accs)}"
-                        for k, accs in plan.by_id.items()
-                    )
-                    raise RosbagError(
-                        f"{conn.topic} message {plan.count} at {format_ros_time(ns)}: "
-                        f"{plan.id_field} {key!r} is not mapped (mapped: {mapped}); add it to "
-                        "the stream's @ID_FIELD=ID list or pass --ignore-unmapped"
-                    )
-            else:
-                targets = plan.all
-            for acc in targets:
-                if acc.frame_id is None and header is not None:
-                    acc.frame_id = str(header.frame_id)
-                _add(acc, msg, ns, plan.count, sel, skip_bad)
+            _take(reader, plans[conn.topic], conn, recv_ns, raw, paths, skip_bad, ignore_unmapped)
     finally:
         reader.close()
 
@@ -427,6 +389,56 @@ def read_tracks(
     for acc in accs:
         tracks.append(_finish(acc, plans[acc.spec.topic], notes))
     return tracks, notes
+
+
+def _take(
+    reader: AnyReader,
+    plan: _Topic,
+    conn: Any,
+    recv_ns: int,
+    raw: bytes,
+    paths: Sequence[Path],
+    skip_bad: bool,
+    ignore_unmapped: bool,
+) -> None:
+    """Decode one message of a planned topic and append its value to the streams it feeds."""
+    plan.count += 1
+    try:
+        msg = reader.deserialize(raw, conn.msgtype)
+    except Exception as e:  # corrupt data: rosbags raises several types
+        raise RosbagError(
+            f"{_bag_of(conn, paths)}: {conn.topic} message {plan.count}: cannot decode "
+            f"{conn.msgtype} ({_one_line(e)})"
+        ) from e
+    header = plan.header(msg) if plan.header is not None else None
+    if plan.use_header:
+        ns = int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+    else:
+        ns = int(recv_ns)
+    sel = ""
+    if plan.id_get is not None:
+        key = plan.id_get(msg)
+        key = key.item() if hasattr(key, "item") else key  # numpy scalar -> Python
+        sel = f" ({plan.id_field} {key!r})"
+        targets = plan.by_id.get(key)
+        if targets is None:
+            plan.unmapped[key] = plan.unmapped.get(key, 0) + 1
+            if ignore_unmapped:
+                return
+            mapped = ", ".join(
+                f"{k!r} -> {'+'.join(a.spec.name for a in accs)}" for k, accs in plan.by_id.items()
+            )
+            raise RosbagError(
+                f"{conn.topic} message {plan.count} at {format_ros_time(ns)}: "
+                f"{plan.id_field} {key!r} is not mapped (mapped: {mapped}); add it to "
+                "the stream's @ID_FIELD=ID list or pass --ignore-unmapped"
+            )
+    else:
+        targets = plan.all
+    for acc in targets:
+        if acc.frame_id is None and header is not None:
+            acc.frame_id = str(header.frame_id)
+        _add(acc, msg, ns, plan.count, sel, skip_bad)
 
 
 def _finish(acc: _Acc, plan: _Topic, notes: list[str]) -> Track:

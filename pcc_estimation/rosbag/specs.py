@@ -12,6 +12,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import schema
 from ..recording import (
     MC_BODY,
     MC_MARKER,
@@ -77,8 +78,8 @@ class StreamSpec:
         """The ``frames.csv`` columns this stream fills."""
         if self.kind == "imu":
             return imu_columns(int(self.name[3:]))
-        pos = [f"mc_{self.name}_{a}" for a in "xyz"]
-        return pos + [f"mc_{self.name}_q{a}" for a in "wxyz"] if self.kind == "body" else pos
+        pos = schema.mc_position(self.name)
+        return pos + schema.mc_quat(self.name) if self.kind == "body" else pos
 
 
 def _split(text: str, what: str) -> tuple[str, str | None, str | None, list[str]]:
