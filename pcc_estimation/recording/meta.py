@@ -192,6 +192,7 @@ def _quat(x: Any, source: str, key: str) -> tuple[float, float, float, float]:
 
 
 def _parse_meta(d: Any, source: str) -> Meta:
+    """A ``meta.json`` object as a :class:`Meta`; the first problem raises, naming the key."""
     if not isinstance(d, dict):
         raise _err(source, "top level must be a JSON object")
     fmt = d.get("format")
@@ -210,34 +211,52 @@ def _parse_meta(d: Any, source: str) -> Meta:
     segs_in = robot.get("segments")
     if not isinstance(segs_in, list) or not segs_in:
         raise _err(source, "robot.segments must be a non-empty list")
-    segs = []
-    for i, s in enumerate(segs_in, start=1):
-        key = f"robot.segments[{i - 1}]"
-        if not isinstance(s, dict) or "length" not in s:
-            raise _err(source, f"{key} must be an object with a length")
-        length = _number(s["length"], source, f"{key}.length", positive=True)
-        imu_s = _number(s.get("imu_s", 1.0), source, f"{key}.imu_s")
-        if not 0.0 < imu_s <= 1.0:
-            raise _err(source, f"{key}.imu_s must be in (0, 1], got {imu_s}")
-        mount = _quat(s.get("imu_mount_wxyz", [1, 0, 0, 0]), source, f"{key}.imu_mount_wxyz")
-        tendons = []
-        for j, t in enumerate(_list(s.get("tendons"), source, f"{key}.tendons")):
-            tkey = f"{key}.tendons[{j}]"
-            if not isinstance(t, dict) or not isinstance(t.get("column"), str):
-                raise _err(source, f"{tkey} must be an object with a column name")
-            _unsupported_routing(t, i, source, tkey)
-            tendons.append(
-                TendonSpec(
-                    column=t["column"],
-                    angle_deg=_number(t.get("angle_deg"), source, f"{tkey}.angle_deg"),
-                    radius=_number(t.get("radius"), source, f"{tkey}.radius", positive=True),
-                )
-            )
-        segs.append(SegmentSpec(length, imu_s, mount, tuple(tendons)))
+    segs = [_parse_segment(s, i, source) for i, s in enumerate(segs_in, start=1)]
     base = _quat(
         robot.get("base_orientation_wxyz", [1, 0, 0, 0]), source, "robot.base_orientation_wxyz"
     )
-    cal = d.get("calibration")
+    calibration = _parse_calibration(d.get("calibration"), source)
+    units = d.get("units") or {"length": "m", "angle": "rad", "time": "s"}
+    if not isinstance(units, dict) or not all(isinstance(v, str) for v in units.values()):
+        raise _err(source, f"units must be an object of strings, got {_show(units)}")
+    return Meta(
+        rate_hz=rate,
+        robot=RobotSpec(tuple(segs), base),
+        calibration=calibration,
+        name=name,
+        units=dict(units),
+        extra={k: v for k, v in d.items() if k not in known},
+    )
+
+
+def _parse_segment(s: Any, i: int, source: str) -> SegmentSpec:
+    """``robot.segments[i - 1]``: length, IMU place and mounting, tendons."""
+    key = f"robot.segments[{i - 1}]"
+    if not isinstance(s, dict) or "length" not in s:
+        raise _err(source, f"{key} must be an object with a length")
+    length = _number(s["length"], source, f"{key}.length", positive=True)
+    imu_s = _number(s.get("imu_s", 1.0), source, f"{key}.imu_s")
+    if not 0.0 < imu_s <= 1.0:
+        raise _err(source, f"{key}.imu_s must be in (0, 1], got {imu_s}")
+    mount = _quat(s.get("imu_mount_wxyz", [1, 0, 0, 0]), source, f"{key}.imu_mount_wxyz")
+    tendons = []
+    for j, t in enumerate(_list(s.get("tendons"), source, f"{key}.tendons")):
+        tkey = f"{key}.tendons[{j}]"
+        if not isinstance(t, dict) or not isinstance(t.get("column"), str):
+            raise _err(source, f"{tkey} must be an object with a column name")
+        _unsupported_routing(t, i, source, tkey)
+        tendons.append(
+            TendonSpec(
+                column=t["column"],
+                angle_deg=_number(t.get("angle_deg"), source, f"{tkey}.angle_deg"),
+                radius=_number(t.get("radius"), source, f"{tkey}.radius", positive=True),
+            )
+        )
+    return SegmentSpec(length, imu_s, mount, tuple(tendons))
+
+
+def _parse_calibration(cal: Any, source: str) -> CalibrationSpec:
+    """``calibration``: the straight window, the bend windows, the motion-capture window."""
     if not isinstance(cal, dict) or "straight_until" not in cal:
         raise _err(source, "missing calibration.straight_until")
     straight = _number(cal["straight_until"], source, "calibration.straight_until", kind="time")
@@ -256,17 +275,7 @@ def _parse_meta(d: Any, source: str) -> Meta:
     mocap_until = cal.get("mocap_until")
     if mocap_until is not None:
         mocap_until = _number(mocap_until, source, "calibration.mocap_until", kind="time")
-    units = d.get("units") or {"length": "m", "angle": "rad", "time": "s"}
-    if not isinstance(units, dict) or not all(isinstance(v, str) for v in units.values()):
-        raise _err(source, f"units must be an object of strings, got {_show(units)}")
-    return Meta(
-        rate_hz=rate,
-        robot=RobotSpec(tuple(segs), base),
-        calibration=CalibrationSpec(straight, tuple(bends), mocap_until),
-        name=name,
-        units=dict(units),
-        extra={k: v for k, v in d.items() if k not in known},
-    )
+    return CalibrationSpec(straight, tuple(bends), mocap_until)
 
 
 def _unsupported_routing(t: dict[str, Any], segment: int, source: str, key: str) -> None:
