@@ -30,6 +30,10 @@ Typical use (what ``pcc compare`` does)::
 
 Figures use matplotlib's Agg canvas directly (no pyplot, no display, nothing left open), are
 written as PNG and their path is returned.
+
+The package: :mod:`.metrics` (reading estimates, truth, frame errors, summaries), :mod:`.tables`
+(evaluation tables and their formatting), :mod:`.plots` (every figure, the only module that
+imports matplotlib). Every public name is importable from ``pcc_estimation.evaluation``.
 """
 
 from __future__ import annotations

@@ -10,6 +10,11 @@ Only the columns the project reads (:func:`read_column`: ``t``, the IMU, motion-
 target and tendon columns of the format) must hold numbers; every other column is carried
 through untouched, text included. A number the project reads must also be plausible: finite and
 below :data:`ABSURD` in magnitude for its kind (``1e308`` is bad input, not a value to square).
+
+The package: :mod:`.checks` (:class:`RecordingError`, the plausibility limits, the quaternion
+faults, the columns read), :mod:`.meta` (``meta.json``: :class:`Meta` and its parts,
+:func:`read_meta`), :mod:`.frames` (``frames.csv``: :class:`Recording`, :func:`read_recording`,
+:func:`write_recording`). Every public name is importable from ``pcc_estimation.recording``.
 """
 
 from __future__ import annotations

@@ -25,6 +25,12 @@ Every stream is resampled onto one uniform grid at ``rate_hz`` over the time ran
 share, with :func:`pcc_estimation.mocap.resample_track` (slerp for orientations, linear for
 positions); ``t = 0`` is the first grid time, whose ROS time is kept in the meta under
 ``source.t0_ros`` (s) and ``source.t0_ros_ns``.
+
+The package, in reading order: :mod:`.specs` (the stream specifications and
+:class:`RosbagError`), :mod:`.messages` (finding fields in message types), :mod:`.reader` (bags
+into :class:`Track`, with the damage checks), :mod:`.meta` (the ``--geometry`` file and
+:func:`build_meta`), :mod:`.importer` (resampling and :func:`import_rosbag`). Every public name
+is importable from ``pcc_estimation.rosbag``.
 """
 
 from __future__ import annotations
