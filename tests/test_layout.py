@@ -18,3 +18,20 @@ def test_no_repository_folder_is_a_subpackage():
 def test_factors_are_installed_inside_the_package():
     assert Path(factors.__file__).parent.name == "factors"
     assert factors.__name__ == "pcc_estimation.factors"
+
+
+def test_every_package_folder_is_installed():
+    """pyproject.toml lists the packages (factors/ is mapped in): a folder left out would be
+    missing from a wheel while an editable install still finds it."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    listed = set(
+        tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
+    found = {
+        ".".join(p.parent.relative_to(root).parts)
+        for p in (root / "pcc_estimation").rglob("__init__.py")
+        if "__pycache__" not in p.parts
+    }
+    assert found | {"pcc_estimation.factors"} == listed
