@@ -127,3 +127,14 @@ def test_old_import_paths_are_the_model():
     assert factors.so3_log is so3.log_so3_single
     assert factors.imu_residual is imu.imu_residual_single
     assert kinematics.sinc_cosc_single(0.25) == so3.coefficients_single(0.25)[:3]
+
+
+def test_single_frame_report_check_equals_the_batch_one():
+    from pcc_estimation.recording import quaternion_faults, quaternions_good_single
+
+    cases = [[1, 0, 0, 0], [0, 0, 0, 0], [1e-7, 0, 0, 0], [2e-6, 0, 0, 0], [np.nan, 1, 0, 0]]
+    cases += [[np.inf, 0, 0, 0], [1e7, 0, 0, 0], [1e308, 1e308, 0, 0], [1e5, 1e5, 0, 0]]
+    for a in cases:
+        for b in cases[:2]:
+            frame = np.array([a, b], dtype=float)
+            assert quaternions_good_single(frame) == (not quaternion_faults(frame).any())

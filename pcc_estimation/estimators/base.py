@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from .. import schema
 from ..calibration import Calibration, calibrate
 from ..kinematics import chain_tip_single, forward_kinematics, quat_wxyz_to_matrix_single
-from ..recording import Recording, quaternion_faults
+from ..recording import Recording, quaternions_good_single
 from .lengths import (
     LengthState,
     TendonReading,
@@ -223,7 +223,7 @@ class Estimator(ABC):
     def step(self, frame: Frame) -> Estimate:
         """Estimate one frame and advance the state."""
         cal = self.calibration
-        if not frame.valid or quaternion_faults(frame.quat_wxyz).any():
+        if not frame.valid or not quaternions_good_single(frame.quat_wxyz):
             return self._invalid(frame.t)
         R_W_imu = cal.world_orientations(quat_wxyz_to_matrix_single(frame.quat_wxyz))
         reading = self._tendon_reading(frame)

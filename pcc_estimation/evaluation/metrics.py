@@ -13,7 +13,6 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import schema
-from ..estimators.base import estimate_columns
 from ..model.pcc import forward_kinematics
 from ..model.so3 import quat_wxyz_to_matrix, wrap_angle
 from ..recording import Recording, RecordingError
@@ -90,7 +89,7 @@ def estimate_lengths(est: pd.DataFrame, nominal: Sequence[float] | Array) -> Arr
 
 def required_columns(n: int) -> list[str]:
     """Columns every estimates table of an ``n``-segment robot must have, in file order."""
-    return estimate_columns(n)
+    return schema.estimate_columns(n)
 
 
 def check_estimates(est: pd.DataFrame, rec: Recording, source: str = "estimates") -> None:

@@ -31,6 +31,7 @@ from .checks import (
     check_body,
     imu_columns,
     quaternion_faults,
+    quaternions_good_single,
     read_column,
 )
 from .frames import BadRow as BadRow
@@ -62,6 +63,7 @@ __all__ = [
     "write_recording",
     "imu_columns",
     "quaternion_faults",
+    "quaternions_good_single",
     "QUAT_FAULTS",
     "read_column",
     "MC_BODY",

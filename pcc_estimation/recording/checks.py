@@ -63,6 +63,18 @@ def quaternion_faults(quat: ArrayLike) -> NDArray[np.int8]:
     return out
 
 
+def quaternions_good_single(quat: NDArray[np.float64]) -> bool:
+    """:func:`quaternion_faults` of one frame's few reports (n, 4), as one flag: True when
+    every report is usable. Scalar arithmetic: the live step calls it for every frame, where
+    numpy's per-call overhead would cost more than the check."""
+    lo, hi = _MIN_QUAT_NORM**2, _MAX_QUAT_NORM**2
+    for w, x, y, z in quat.tolist():
+        sq = w * w + x * x + y * y + z * z  # inf on overflow, NaN for NaN: both fail below
+        if not lo <= sq <= hi:
+            return False
+    return True
+
+
 class RecordingError(PccError, ValueError):
     """Bad input in a recording; ``str()`` is one line naming file, row and column.
 
