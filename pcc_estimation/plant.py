@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from .calibration import calibrate_window
 from .control import ControllerParams, TendonMap, control_step, target_at
+from .drivers.xm430 import TICKS_PER_TURN
 from .estimators.base import Estimator, Frame
 from .model.imu import noise_rotations, reported_orientations
 from .model.pcc import imu_orientations
@@ -160,7 +161,7 @@ class DevicePlant:
     def __call__(self, k: int) -> Array:
         t, dt = k / self.rate, 1.0 / self.rate
         ticks = np.array([self.bus.position(i) for i in self.ids], dtype=float)
-        lengths = self.straight - ticks / 4096.0 * 2.0 * math.pi * self.radius
+        lengths = self.straight - ticks / TICKS_PER_TURN * 2.0 * math.pi * self.radius
         self.q = _advance(self.p, self.q, self.tendons.q_of(lengths), t, dt, self._load, self._push)
         drift = _drift(self.p, t, self.cal_s, self._signs)
         self.truth.append((t, self.q.copy(), drift))

@@ -31,29 +31,23 @@ from pathlib import Path
 
 from .crc import crc16
 from .emulators import PtyDevice
+from .xm430 import (
+    ERR_ACCESS,
+    ERR_ALERT,
+    ERR_CRC,
+    ERR_DATA_RANGE,
+    ERR_INSTRUCTION,
+    POSITION_MODE,
+    TICKS_PER_TURN,
+    VELOCITY_UNIT_RPM,
+    XM430,
+)
 
 __all__ = ["dxl_crc", "EmulatedDynamixelBus", "XM430"]
 
 HEADER = b"\xff\xff\xfd\x00"
 INST_PING, INST_READ, INST_WRITE, INST_STATUS = 0x01, 0x02, 0x03, 0x55
 INST_SYNC_READ, INST_SYNC_WRITE = 0x82, 0x83
-ERR_INSTRUCTION, ERR_CRC, ERR_DATA_RANGE, ERR_ACCESS = 0x02, 0x03, 0x04, 0x07
-ERR_ALERT = 0x80  # status error bit: Hardware Error Status is not zero
-
-
-class XM430:
-    """Control-table addresses of the XM430 (e-Manual), and its model number."""
-
-    MODEL = 1030
-    MODEL_NUMBER = 0  # 2 bytes
-    OPERATING_MODE = 11  # 1 byte: 3 position, 4 extended position
-    TORQUE_ENABLE = 64  # 1 byte
-    HARDWARE_ERROR_STATUS = 70  # 1 byte: bit 0 voltage, 2 heat, 3 encoder, 4 shock, 5 overload
-    PROFILE_ACCELERATION = 108  # 4 bytes
-    PROFILE_VELOCITY = 112  # 4 bytes, 0.229 rpm per unit
-    GOAL_POSITION = 116  # 4 bytes, signed ticks (4096 per turn)
-    PRESENT_POSITION = 132  # 4 bytes, signed ticks
-    TABLE_SIZE = 147
 
 
 def dxl_crc(data: bytes) -> int:
@@ -73,7 +67,7 @@ class _Motor:
     def __init__(self) -> None:
         self.table = bytearray(XM430.TABLE_SIZE)
         struct.pack_into("<H", self.table, XM430.MODEL_NUMBER, XM430.MODEL)
-        self.table[XM430.OPERATING_MODE] = 3
+        self.table[XM430.OPERATING_MODE] = POSITION_MODE
         self._pos = 0.0
         self._t = time.monotonic()
 
@@ -84,7 +78,11 @@ class _Motor:
             return
         goal = struct.unpack_from("<i", self.table, XM430.GOAL_POSITION)[0]
         vel = struct.unpack_from("<I", self.table, XM430.PROFILE_VELOCITY)[0]
-        step = abs(goal - self._pos) if vel == 0 else vel * 0.229 / 60.0 * 4096.0 * dt
+        step = (
+            abs(goal - self._pos)
+            if vel == 0
+            else vel * VELOCITY_UNIT_RPM / 60.0 * TICKS_PER_TURN * dt
+        )
         self._pos += max(-step, min(step, goal - self._pos))
         struct.pack_into("<i", self.table, XM430.PRESENT_POSITION, int(round(self._pos)))
 

@@ -49,28 +49,22 @@ from numpy.typing import NDArray
 
 from ..errors import PccError
 from ..signals import deferred
-from .dynamixel_bus import XM430
+from .xm430 import (
+    ERR_ALERT,
+    ERR_CRC,
+    EXTENDED_POSITION,
+    GOAL_RANGE,
+    HARDWARE_ERRORS,
+    TICKS_PER_TURN,
+    XM430,
+)
 
 __all__ = ["MotorError", "TendonMotors", "hardware_error_text"]
 
-TICKS_PER_TURN = 4096
-EXTENDED_POSITION = 4
-#: Goal position range of the XM430 in extended position mode (+-256 turns), ticks.
-GOAL_RANGE = 1_048_575
 #: Longest blocking wait of one read of the port while a status packet is due, s.
 READ_WAIT_S = 0.002
 #: Wait before the first retry of a failed transaction, s (doubled on each further retry).
 RETRY_WAIT_S = 0.01
-_ALERT = 0x80  # status error byte: the motor has a hardware error (Hardware Error Status)
-_ERR_CRC = 0x03  # status error number: the motor received a corrupted instruction
-#: Hardware Error Status bits (XM430 e-Manual, address 70).
-HARDWARE_ERRORS = {
-    0: "input voltage",
-    2: "overheating",
-    3: "motor encoder",
-    4: "electrical shock",
-    5: "overload",
-}
 _TRANSIENT = (COMM_RX_TIMEOUT, COMM_RX_CORRUPT, COMM_PORT_BUSY)
 
 
@@ -187,7 +181,7 @@ class TendonMotors:
         for attempt in range(self.retries + 1):
             out = fn()
             res, err = out[-2], out[-1]
-            transient = res in _TRANSIENT or (res == COMM_SUCCESS and err & ~_ALERT == _ERR_CRC)
+            transient = res in _TRANSIENT or (res == COMM_SUCCESS and err & ~ERR_ALERT == ERR_CRC)
             if not transient or attempt == self.retries:
                 return out
             # The SDK gave up on this transaction and may leave the port marked busy; a late
@@ -203,15 +197,15 @@ class TendonMotors:
                 f"{self.port_name}: motor {motor} does not answer ({what}: "
                 f"{_sdk_text(self._ph.getTxRxResult(res))}{tries})"
             )
-        if err & _ALERT and not alert_ok:
+        if err & ERR_ALERT and not alert_ok:
             raise MotorError(
                 f"{self.port_name}: motor {motor} reports a hardware error on {what} "
                 f"({self._hardware_error(motor)})"
             )
-        if err & ~_ALERT:
+        if err & ~ERR_ALERT:
             raise MotorError(
                 f"{self.port_name}: motor {motor} reports an error on {what} "
-                f"({_sdk_text(self._ph.getRxPacketError(err & ~_ALERT))})"
+                f"({_sdk_text(self._ph.getRxPacketError(err & ~ERR_ALERT))})"
             )
 
     def _hardware_error(self, motor: int) -> str:
