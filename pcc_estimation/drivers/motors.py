@@ -253,11 +253,8 @@ class TendonMotors:
         return np.array(ticks, dtype=np.int64)
 
     # -- tendon lengths ------------------------------------------------------------------
-    def lengths_to_ticks(self, lengths: NDArray[np.float64]) -> NDArray[np.int64]:
-        """Goal ticks for tendon lengths (m): shortening by ``r * angle`` per motor."""
-        return np.round(self._goal_ticks(lengths)).astype(np.int64)
-
     def _goal_ticks(self, lengths: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Goal ticks (unrounded) for tendon lengths, m: shortening by ``r * angle`` per motor."""
         turns = -(np.asarray(lengths, float) - self.zero_length) / (2 * math.pi * self.radius)
         return self.zero_ticks + self.direction * turns * TICKS_PER_TURN
 
