@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from . import schema
 from .calibration import calibrate_window
 from .control import ControllerParams, TendonMap, control_step, target_at
 from .drivers.xm430 import TICKS_PER_TURN
@@ -53,12 +54,10 @@ def truth_columns(q_target: Array, q_true: Array, drift: Array) -> dict[str, Arr
     cols: dict[str, Array] = {}
     n = q_true.shape[1]
     for i in range(n):
-        cols[f"target_seg{i + 1}_dx"] = q_target[:, i, 0]
-        cols[f"target_seg{i + 1}_dy"] = q_target[:, i, 1]
+        cols |= dict(zip(schema.target_q(i + 1), q_target[:, i].T, strict=True))
     for i in range(n):
-        cols[f"gt_seg{i + 1}_dx"] = q_true[:, i, 0]
-        cols[f"gt_seg{i + 1}_dy"] = q_true[:, i, 1]
-        cols[f"gt_imu{i + 1}_drift"] = drift[:, i]
+        cols |= dict(zip(schema.gt_q(i + 1), q_true[:, i].T, strict=True))
+        cols[schema.gt_drift(i + 1)] = drift[:, i]
     return cols
 
 
@@ -77,12 +76,11 @@ class ClosedLoopResult:
     def frames(self) -> pd.DataFrame:
         """The run as a ``frames.csv`` table: reports, tendon lengths, set point and truth."""
         F, n = self.q_true.shape[:2]
-        cols: dict[str, Array] = {"t": self.t}
+        cols: dict[str, Array] = {schema.T: self.t}
         for i in range(n):
-            for j, c in enumerate("wxyz"):
-                cols[f"imu{i + 1}_q{c}"] = self.quat_wxyz[:, i, j]
+            cols |= dict(zip(schema.imu_quat(i + 1), self.quat_wxyz[:, i].T, strict=True))
         for j in range(self.l_cmd.shape[1]):
-            cols[f"tendon{j + 1}_length"] = self.l_cmd[:, j]
+            cols[schema.tendon_length(j + 1)] = self.l_cmd[:, j]
         cols |= truth_columns(self.q_target, self.q_true, self.drift)
         return pd.DataFrame(cols)
 

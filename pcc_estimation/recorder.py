@@ -16,6 +16,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO
 
+from . import schema
 from .recording import Meta
 
 __all__ = ["Recorder"]
@@ -50,7 +51,7 @@ class Recorder:
         csv = self.folder / "frames.csv"
         if csv.exists():
             raise FileExistsError(f"{csv}: exists; choose a new folder (recordings are kept)")
-        if not columns or columns[0] != "t":
+        if not columns or columns[0] != schema.T:
             raise ValueError("the first column must be t")
         self.columns = list(columns)
         self.meta = meta
