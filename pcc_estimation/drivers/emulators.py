@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .imu_protocol import encode_frame
+from .imu_protocol import SYNC, encode_frame
 
 __all__ = ["PtyDevice", "Fault", "EmulatedImuBoard"]
 
@@ -145,7 +145,7 @@ class EmulatedImuBoard(PtyDevice):
                     data = data[: len(data) // 2]
                 elif fault.kind == "garbage":
                     junk = self._rng.integers(0, 256, 23, dtype=np.uint8).tobytes()
-                    self.write(junk + b"\xa5")  # ending half a sync, to be nasty
+                    self.write(junk + SYNC[:1])  # ending half a sync, to be nasty
             if period:
                 delay = t0 + k * period - time.monotonic()
                 if delay > 0:
