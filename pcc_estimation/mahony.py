@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .kinematics import E_Z, exp_so3, project_to_so3
+from .model.so3 import E_Z, exp_so3, project_to_so3
 
 __all__ = ["MahonyParams", "MahonyFilter", "mahony"]
 

@@ -13,7 +13,7 @@ import queue
 import numpy as np
 from numpy.typing import NDArray
 
-from .kinematics import backbone_points
+from .model.pcc import backbone_points
 
 __all__ = ["ShapeView"]
 

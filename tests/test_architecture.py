@@ -20,8 +20,12 @@ FORBIDDEN: dict[str, set[str]] = {
     "calibration": {"estimators", "simulate", "evaluation", "live", "cli", "drivers"},
     "estimators": {"simulate", "evaluation", "live", "cli", "drivers", "rosbag", "mocap"},
     "simulate": {"estimators", "evaluation", "live", "cli", "drivers"},
-    "drivers": {"estimators", "calibration", "simulate", "evaluation", "live", "cli"},
-    "evaluation": {"live", "cli", "drivers", "simulate"},
+    "drivers": {"recording", "estimators", "calibration", "simulate", "evaluation", "live", "cli"},
+    "evaluation": {"estimators", "live", "cli", "drivers", "simulate"},
+    "mocap": {"estimators", "calibration", "live", "cli", "drivers", "simulate"},
+    "rosbag": {"estimators", "calibration", "live", "cli", "drivers", "simulate"},
+    "output": {"recording", "estimators", "calibration", "live", "cli", "drivers", "simulate"},
+    "signals": {"*"},
 }
 #: Only the command line imports the command line.
 CLI_USERS = {"cli"}
@@ -72,6 +76,8 @@ def test_layers(path):
         assert not imported & rule, f"{part} imports {sorted(imported & rule)}"
     if part not in CLI_USERS:
         assert "cli" not in imported, f"{part} imports the command line"
+    if part != "kinematics":  # the model's old import path is for users, one release
+        assert "kinematics" not in imported, f"{part} imports kinematics: use model"
 
 
 def test_factors_use_only_the_model():

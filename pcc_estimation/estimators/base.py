@@ -24,7 +24,8 @@ from numpy.typing import NDArray
 
 from .. import schema
 from ..calibration import Calibration, calibrate
-from ..kinematics import chain_tip_single, forward_kinematics, quat_wxyz_to_matrix_single
+from ..model.pcc import chain_tip_single, forward_kinematics
+from ..model.so3 import quat_wxyz_to_matrix_single
 from ..recording import Recording, quaternions_good_single
 from .lengths import (
     LengthState,

@@ -143,7 +143,7 @@ def _frame_table(
     (F, n), m, from the tendons, or the calibration's."""
     import pandas as pd
 
-    from ..kinematics import forward_kinematics
+    from ..model.pcc import forward_kinematics
 
     F, n = q.shape[:2]
     ok = np.isfinite(q).all(axis=(1, 2))

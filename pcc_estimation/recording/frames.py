@@ -16,7 +16,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import schema
-from ..kinematics import quat_wxyz_to_matrix
+from ..model.so3 import quat_wxyz_to_matrix
 from ..schema import MIN_QUAT_NORM as _MIN_QUAT_NORM
 from .checks import (
     _IMU_QUAT,

@@ -13,17 +13,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import schema
-from ..kinematics import (
-    E_Z,
-    ChainPose,
-    drift_rotation,
-    log_so3,
-    matrix_to_quat_wxyz,
-    segment_translation,
-    tendon_lengths,
-)
 from ..model.imu import noise_rotations, reported_orientations
-from ..model.tendons import DEFAULT_TENDON_ANGLES_DEG
+from ..model.pcc import ChainPose, segment_translation
+from ..model.so3 import E_Z, log_so3, matrix_to_quat_wxyz
+from ..model.so3 import rot_z as drift_rotation
+from ..model.tendons import DEFAULT_TENDON_ANGLES_DEG, tendon_lengths
 from ..recording import TendonSpec
 from .scenario import DriftJump, Scenario
 

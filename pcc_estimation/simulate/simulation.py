@@ -18,12 +18,9 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import schema
-from ..kinematics import (
-    drift_rotation,
-    forward_kinematics,
-    imu_orientations,
-    quat_wxyz_to_matrix,
-)
+from ..model.pcc import forward_kinematics, imu_orientations
+from ..model.so3 import quat_wxyz_to_matrix
+from ..model.so3 import rot_z as drift_rotation
 from ..recording import (
     CalibrationSpec,
     Meta,
