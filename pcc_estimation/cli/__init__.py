@@ -1,0 +1,33 @@
+"""The ``pcc`` command line: :mod:`.main` assembles the parser from one module per verb (each
+with its ``add_parser`` and ``run``) and holds the one error policy; :mod:`.common` what the
+verbs share. The device wiring of ``pcc live`` and ``pcc control`` is in
+:mod:`pcc_estimation.devices`.
+
+The names below stay importable from ``pcc_estimation.cli`` (the console script, scripts and
+the tests use them).
+"""
+
+from __future__ import annotations
+
+# The names of the module this package was (pcc_estimation/cli.py), kept importable.
+# ruff: noqa: F401
+from ..devices import DEFAULT_MAX_BEND_DEG
+from ..devices import limited as _limited
+from ..devices import tendon_limits as _tendon_limits
+from .common import (
+    DEFAULT_SCENARIO,
+    SIM_BUS_STATE_ENV,
+    STREAMED_FILES,
+    CliError,
+    _check_output,
+    _describe_mounting,
+    _estimator,
+    _load,
+    _meta_params,
+    _parse_kv,
+    _route_params,
+)
+from .compare import COMPARE_COLUMNS, _unique_labels
+from .main import build_parser, main
+
+__all__ = ["main", "build_parser"]

@@ -1,0 +1,113 @@
+"""``pcc calibrate``: show (and optionally write) the calibration of a recording."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from .common import (
+    _check_output,
+    _describe_mounting,
+    _load,
+    add_calibration_method,
+    add_common,
+    add_force,
+)
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    """Add ``calibrate`` and its options."""
+    k = sub.add_parser(
+        "calibrate",
+        help="show (and optionally write) the calibration of a recording",
+        description="Compute each IMU's alignment from the straight calibration window and, "
+        "where meta.json declares calibration.bends (bends in known planes) or "
+        "calibration.mocap_until (motion capture), each IMU's board mounting with its "
+        "standard deviation (conventions.md, 'Board twist'). --write-meta writes a copy of "
+        "meta.json with the estimated mountings, for this or other recordings of the same arm.",
+    )
+    k.add_argument("recording")
+    k.add_argument("--mocap-base", action="store_true", help="R_W_0 from mc_base")
+    add_calibration_method(k)
+    k.add_argument(
+        "--write-meta",
+        metavar="PATH",
+        help="write a copy of the recording's meta.json with the estimated mountings "
+        "(imu_mount_wxyz; the estimate and the windows it came from under "
+        "mounting_calibration, the windows themselves dropped) to PATH (a .json file, or a "
+        "folder to hold meta.json); never the recording's own. Use it as --meta of pcc live "
+        "or for other recordings of the same arm.",
+    )
+    add_common(k)
+    add_force(k)
+    k.set_defaults(func=run)
+    return k
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the calibration; with ``--write-meta``, write the calibrated meta.json."""
+    from ..calibration import calibrate
+    from ..model.so3 import log_so3
+    from ..output import atomic_write_text, recording_inputs
+
+    out = None
+    if args.write_meta:
+        out = Path(args.write_meta)
+        if out.suffix != ".json":  # a folder (a recording's, or one to hold meta.json)
+            out = out / "meta.json"
+        _check_output(args, out, kind="file", inputs=recording_inputs(args.recording))
+    rec = _load(args.recording, args.skip_bad)
+    cal = calibrate(rec, use_mocap_base=args.mocap_base, method=args.calibration)
+    until = rec.meta.calibration.straight_until
+    print(f"{rec.source}: {cal.frames} straight frames (t <= {until} s)")
+    for i in range(cal.n):
+        yaw = np.degrees(log_so3(cal.A[i])[2])
+        print(
+            f"  imu{i + 1}: alignment A = Exp({np.round(log_so3(cal.A[i]), 5).tolist()}) "
+            f"(heading offset {yaw:+.2f} deg), window spread {cal.spread_deg[i]:.3f} deg RMS"
+        )
+    for line in _describe_mounting(cal):
+        print(line)
+    if cal.tendons is not None:
+        cols = rec.tendon_columns
+        zeros = ", ".join(
+            f"{c} {1e3 * o:+.2f} mm (spread {1e3 * sp:.2f})"
+            for c, o, sp in zip(cols, cal.tendons.offset, cal.tendons.spread, strict=True)
+        )
+        print(f"  tendon zeros (straight-window reading minus declared length): {zeros}")
+    if out is not None:
+        meta = rec.meta if cal.mounting is None else _calibrated_meta(rec.meta, cal, args.recording)
+        atomic_write_text(out, json.dumps(meta.to_dict(), indent=2) + "\n")
+        print(f"wrote {out} (meta.json with the calibrated mountings)")
+    return 0
+
+
+def _calibrated_meta(meta, cal, source: str):
+    """A copy of ``meta`` declaring the mountings ``cal`` estimated (from ``source``), the
+    estimate under ``mounting_calibration``."""
+    from ..calibration import with_mountings
+
+    m = cal.mounting
+    record = {
+        "method": m.method,
+        "from": str(source),
+        "twist_deg": np.degrees(m.twist).round(6).tolist(),
+        "twist_std_deg": np.degrees(m.twist_std).round(6).tolist(),
+        "residual_deg": np.round(m.residual_deg, 6).tolist(),
+        "frames": m.frames.tolist(),
+    }
+    spec = meta.calibration
+    record["bends"] = [{"from": b.start, "to": b.end, "plane_deg": b.plane_deg} for b in spec.bends]
+    record["mocap_until"] = spec.mocap_until
+    # The mountings are now known: the copy declares them and no windows to estimate them from
+    # again (it may head other recordings of the same arm, live ones too).
+    return replace(
+        meta,
+        robot=with_mountings(meta.robot, m.R_mount),
+        calibration=replace(spec, bends=(), mocap_until=None),
+        extra={**meta.extra, "mounting_calibration": record},
+    )

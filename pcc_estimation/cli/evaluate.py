@@ -1,0 +1,68 @@
+"""``pcc evaluate``: compare an estimate CSV with the recording's truth."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+
+from ..argtypes import finite_float
+from .common import CliError, _check_output, _load, add_common, add_force
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    """Add ``evaluate`` and its options."""
+    e = sub.add_parser(
+        "evaluate",
+        help="compare estimates with the truth",
+        description="Tip error (m, %% of length), Delta R, q and drift error of an estimate CSV "
+        "against the recording's gt_ columns (or motion capture).",
+    )
+    e.add_argument("recording")
+    e.add_argument("estimates", help="estimate CSV from pcc reprocess")
+    e.add_argument(
+        "--since",
+        type=finite_float("s"),
+        help="evaluate frames with t > SINCE s (default: after the straight calibration window)",
+    )
+    e.add_argument("--figures", metavar="DIR", help="also write figures (PNG) into DIR")
+    add_common(e)
+    add_force(e)
+    e.set_defaults(func=run)
+    return e
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the error summary (and write the figures)."""
+    from .. import evaluation as ev
+    from ..output import recording_inputs
+
+    if args.figures:
+        _check_output(
+            args,
+            args.figures,
+            writes=ev.EVALUATE_FIGURES,
+            inputs=[*recording_inputs(args.recording), args.estimates],
+        )
+    rec = _load(args.recording, args.skip_bad)
+    try:
+        est = pd.read_csv(args.estimates)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as e:
+        raise CliError(f"{args.estimates}: cannot read estimates ({e})") from None
+    ev.check_estimates(est, rec, source=str(args.estimates))
+    errors = ev.frame_errors(rec, est)
+    summary = ev.summarize(errors, rec, since=args.since)
+    print(ev.format_summary(summary, title=f"{args.estimates} against {rec.source}"))
+    if args.figures:
+        fig_dir = Path(args.figures)
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        name = Path(args.estimates).stem
+        tip, q, drift = (fig_dir / f for f in ev.EVALUATE_FIGURES)
+        paths = [
+            ev.plot_tip_error({name: errors}, tip),
+            ev.plot_q(rec, {name: est}, q),
+            ev.plot_drift(rec, {name: est}, drift),
+        ]
+        print("figures: " + ", ".join(str(p) for p in paths))
+    return 0

@@ -1,0 +1,102 @@
+"""``pcc reprocess``: run one estimator over a recording."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import pandas as pd
+
+from ..estimators import ESTIMATORS
+from ..recording import Recording
+from .common import (
+    _check_output,
+    _describe_mounting,
+    _estimator,
+    _estimator_help,
+    _load,
+    _parameters_help,
+    _parse_kv,
+    add_calibration_method,
+    add_common,
+    add_force,
+)
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    """Add ``reprocess`` and its options."""
+    r = sub.add_parser(
+        "reprocess",
+        help="run an estimator over a recording",
+        description="Run one estimator over a recording and write the estimate CSV "
+        "(one row per input frame, same t).",
+        epilog=_estimator_help() + "\n\n" + _parameters_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    r.add_argument("recording", help="recording folder")
+    r.add_argument("--estimator", required=True, choices=list(ESTIMATORS))
+    r.add_argument("--out", required=True, help="estimate CSV to write")
+    r.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="estimator parameter (repeatable), e.g. max_iter=50",
+    )
+    r.add_argument(
+        "--mocap-base", action="store_true", help="take R_W_0 from mc_base in the straight window"
+    )
+    add_calibration_method(r)
+    add_common(r)
+    add_force(r)
+    r.set_defaults(func=run)
+    return r
+
+
+def run(args: argparse.Namespace) -> int:
+    """Calibrate, run the estimator and write its estimate CSV."""
+    from ..calibration import calibrate
+    from ..output import atomic_to_csv, recording_inputs
+
+    out = _check_output(args, args.out, kind="file", inputs=recording_inputs(args.recording))
+    rec = _load(args.recording, args.skip_bad)
+    est = _estimator(args.estimator, _parse_kv(args.param), rec)
+    cal = calibrate(rec, use_mocap_base=args.mocap_base, method=args.calibration)
+    if cal.mounting is not None:
+        for line in _describe_mounting(cal):
+            print(line)
+    progress = sys.stderr.isatty() and not args.quiet
+    t0 = time.perf_counter()
+    df = est.run(rec, cal, progress=progress)
+    dt = time.perf_counter() - t0
+    atomic_to_csv(df, out, index=False)
+    _report_diagnostics(df, rec)
+    print(
+        f"wrote {out}: {args.estimator} on {len(rec)} frames in {dt:.3f} s "
+        f"({1e6 * dt / max(len(rec), 1):.1f} us/frame)"
+    )
+    return 0
+
+
+def _report_diagnostics(df: pd.DataFrame, rec: Recording) -> None:
+    """One line per kind of warning the estimator left in its diagnostic columns."""
+    msgs = []
+    conv = [c for c in df.columns if c.endswith("_converged")]
+    if conv:
+        bad = int((df[conv] == 0).to_numpy().sum())
+        if bad:
+            msgs.append(f"{bad} segment solve(s) hit the iteration cap (see seg*_converged)")
+    held = [c for c in df.columns if c.endswith("_held")]
+    if held:
+        n_held = int((df[held] == 1).to_numpy().sum())
+        if n_held:
+            msgs.append(
+                f"drift unobservable and held in {n_held} IMU-frame(s) (see imu*_observability)"
+            )
+    amb = [c for c in df.columns if c.endswith("_ambiguous")]
+    if amb:
+        n_amb = int((df[amb] == 1).to_numpy().sum())
+        if n_amb:
+            msgs.append(f"two drift roots close together in {n_amb} IMU-frame(s) (imu*_root_gap)")
+    for m in msgs:
+        print(f"pcc: note: {m}", file=sys.stderr)
