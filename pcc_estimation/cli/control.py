@@ -102,7 +102,10 @@ def _add_plant_options(ct: argparse.ArgumentParser) -> None:
         "--load", type=finite_float("deg"), default=0.0, help="bending a tip load adds, deg"
     )
     ct.add_argument(
-        "--load-from", type=nonneg_float("s"), default=2.0, help="load from this time, s"
+        "--load-from",
+        type=nonneg_float("s"),
+        default=DEFAULT_CALIBRATION_S,  # with the first target: the straight window stays straight
+        help="load from this time, s",
     )
     ct.add_argument(
         "--noise", type=nonneg_float("deg"), default=0.3, help="IMU orientation noise, deg"

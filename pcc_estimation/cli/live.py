@@ -7,6 +7,7 @@ import contextlib
 import os
 
 from ..argtypes import int_at_least, number, positive_float
+from ..control import DEFAULT_TENDON_RADIUS
 from ..devices import DEFAULT_MAX_BEND_DEG
 from ..estimators import ESTIMATORS
 from ..recording import RECORDING_FILES
@@ -72,7 +73,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
         default=DEFAULT_MAX_BEND_DEG,
         metavar="DEG",
         help="tendon soft limits: each motor's tendon within the travel a bend of DEG per segment "
-        "needs from its start length (radius from meta.json's tendons, else 0.03 m; "
+        "needs from its start length (radius from meta.json's tendons, else "
+        f"{DEFAULT_TENDON_RADIUS:g} m; "
         "default %(default)s)",
     )
     lv.add_argument("--view", action="store_true", help="live 3D view of the shape (a window)")
