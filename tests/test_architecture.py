@@ -26,6 +26,7 @@ FORBIDDEN: dict[str, set[str]] = {
     "rosbag": {"estimators", "calibration", "live", "cli", "drivers", "simulate"},
     "output": {"recording", "estimators", "calibration", "live", "cli", "drivers", "simulate"},
     "signals": {"*"},
+    "devices": {"cli"},
 }
 #: Only the command line imports the command line.
 CLI_USERS = {"cli"}
