@@ -8,22 +8,10 @@ north as that sensor sees it); the left alignment
 
 maps every later report into W: ``R~_W_imu_i(t) = A_i R~_i(t)``.
 
-The straight window cannot see a board twisted about the backbone (conventions.md, "Board
-twist"): there a twist equals a heading offset, which ``A_i`` absorbs. Two more kinds of window
-make the mounting observable, and :func:`calibrate` uses whichever the meta declares:
-
-``calibration.bends`` (:func:`estimate_twist_from_bends`)
-    Every segment bends only in a known plane of its own base frame. A board twisted by
-    ``psi_i`` sees the bend rotated by ``-psi_i``; base to tip, the twist that puts every bend
-    frame back into its plane is the estimate (mod 180 deg: a bend of either sign fits the plane,
-    so the twist nearest the declared mounting is taken, i.e. ``|psi_i| < 90 deg``).
-``calibration.mocap_until`` (:func:`estimate_mounting_from_mocap`)
-    The ``mc_seg{i}`` tip bodies give the true segment frames; each IMU's full mounting
-    ``R_mount_i`` and its alignment ``A_i`` solve ``R~_i = A_i^T R_W_Si R_mount_i`` in least
-    squares (alternating chordal means).
-
-Either way the mounting is replaced by the estimate and ``A_i`` recomputed with it, and every
-estimate carries a standard deviation.
+Beyond it, :func:`calibrate` estimates the board mountings from the windows the meta declares
+(``calibration.bends`` or ``calibration.mocap_until``, :mod:`.mounting`), replaces the declared
+mountings by the estimates and recomputes ``A_i`` with them; the tendons' zeros come from the
+same straight window (:mod:`.tendons`).
 """
 
 from __future__ import annotations
