@@ -219,9 +219,11 @@ def run_on_rig(
     view: bool = False,
     view_png: str | None = None,
     report: Report = print,
+    replace_recording: bool = False,
 ):
     """The live loop (:func:`~pcc_estimation.live.run_live`) on ``rig`` for ``duration`` s,
-    recorded into ``record``; with ``view`` or ``view_png`` a live 3D view (a window, or drawn
+    recorded into ``record`` (an existing recording there replaced when the new one starts, if
+    ``replace_recording``); with ``view`` or ``view_png`` a live 3D view (a window, or drawn
     off-screen into that PNG file). Returns the run's statistics."""
     from .drivers.imu import ImuStream
     from .live import run_live
@@ -251,6 +253,7 @@ def run_on_rig(
                 raw=raw,
                 motors=rig.motors,
                 view=shape_view,
+                replace_recording=replace_recording,
             )
 
 
@@ -290,6 +293,7 @@ def control_on_hardware(
     max_bend_deg: float = DEFAULT_MAX_BEND_DEG,
     calibration_s: float = DEFAULT_CALIBRATION_S,
     report: Report = print,
+    replace_recording: bool = False,
 ):
     """The loop of :func:`control_on_devices` on the real IMU board and motors.
 
@@ -330,6 +334,7 @@ def control_on_hardware(
             name="control",
             motors=motors,
             control=loop,
+            replace_recording=replace_recording,
         )
 
 
@@ -348,6 +353,7 @@ def control_on_devices(
     calibration_s: float = DEFAULT_CALIBRATION_S,
     bus_state_file: str | None = None,
     report: Report = print,
+    replace_recording: bool = False,
 ) -> ControlRun:
     """The closed loop through the real drivers: a simulated plant behind an emulated IMU board
     and an emulated Dynamixel bus, pcc live's loop with eq. 11 acting on the motors.
@@ -406,6 +412,7 @@ def control_on_devices(
                 name="control-sim",
                 motors=motors,
                 control=loop,
+                replace_recording=replace_recording,
             )
     run = _truth(device_plant, loop, n, calibration_s, stats)
     truth = {schema.T: run.t} | truth_columns(run.q_target, run.q_true, run.drift)

@@ -11,8 +11,9 @@ writers check again:
 A file written whole goes through :func:`atomic_path`: it is written to a temporary file in the
 same folder and renamed over the target only once complete, so a failure (an exception, a full
 disk, a kill) leaves the old file, never half of a new one. Streamed files (the live recorder's
-``frames.csv``) are not written whole; ``force`` removes them (``fresh``) so the stream starts
-anew.
+``frames.csv`` and ``estimates.csv``) are not written whole: with ``force`` the recorder replaces
+them when the recording starts, not here, so a command that fails before it (a bad parameter, a
+device that does not open) leaves the old recording as it was.
 """
 
 from __future__ import annotations
@@ -64,7 +65,6 @@ def check_output(
     kind: Literal["folder", "file"] = "folder",
     writes: Iterable[str] = (),
     inputs: Iterable[PathLike] = (),
-    fresh: Iterable[str] = (),
 ) -> Path:
     """Check that ``target`` may be written (nothing is created: a failed command leaves none).
 
@@ -80,9 +80,6 @@ def check_output(
         inputs).
     inputs : iterable of path
         Everything the command reads; the target and the files it writes may be none of them.
-    fresh : iterable of str
-        Files of a folder target that are streamed, not written whole: with ``force`` they are
-        removed, so the new stream does not find the old one.
 
     Returns
     -------
@@ -117,8 +114,6 @@ def check_output(
             raise OutputError(
                 f"{target}: exists and is not empty; choose a new folder or pass --force"
             )
-        for name in fresh:
-            (target / name).unlink(missing_ok=True)
     return target
 
 

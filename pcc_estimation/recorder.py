@@ -29,7 +29,7 @@ class Recorder:
     ----------
     folder : str or Path
         Created if needed; an existing ``frames.csv`` there is an error (nothing recorded is ever
-        overwritten).
+        overwritten) unless ``replace``.
     meta : Meta
         Geometry, rate and calibration window (``calibration.straight_until``).
     columns : sequence of str
@@ -37,6 +37,9 @@ class Recorder:
     fsync_every : int
         Also ``os.fsync`` every this many frames (0: never), against power loss, not just a
         crash of this process.
+    replace : bool
+        Replace an existing recording there (``--force``): its ``frames.csv`` is truncated
+        here, when the new recording starts.
     """
 
     def __init__(
@@ -45,11 +48,12 @@ class Recorder:
         meta: Meta,
         columns: Sequence[str],
         fsync_every: int = 0,
+        replace: bool = False,
     ) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         csv = self.folder / "frames.csv"
-        if csv.exists():
+        if csv.exists() and not replace:
             raise FileExistsError(f"{csv}: exists; choose a new folder (recordings are kept)")
         if not columns or columns[0] != schema.T:
             raise ValueError("the first column must be t")

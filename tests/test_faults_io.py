@@ -593,3 +593,19 @@ def test_a_calibration_the_meta_lacks_names_meta_json(rec, method, capsys):
     rc, err, _ = _pcc(["calibrate", rec, "--calibration", method], capsys)
     assert rc == 2
     _one_line(err, f"{rec / 'meta.json'}: declares no calibration.")
+
+
+def test_force_keeps_the_old_recording_until_the_new_one_starts(tmp_path, capsys):
+    """--force replaces a live recording only once the new one starts: a command that fails
+    before (a bad parameter, a target out of range) leaves every frame of the old one."""
+    rec = tmp_path / "X"
+    assert main(["live", "--sim", "--duration", "4", "--record", str(rec), "--quiet"]) == 0
+    before = len(read_recording(rec))
+    capsys.readouterr()
+    assert main(["live", "--sim", "--record", str(rec), "--force", "--param", "bogus=1"]) == 2
+    argv = ["control", "--sim", "--record", str(rec), "--force", "--target", "500", "0"]
+    assert main(argv) == 2
+    assert len(read_recording(rec)) == before
+    argv = ["live", "--sim", "--duration", "3", "--record", str(rec), "--force", "--quiet"]
+    assert main(argv) == 0
+    assert len(read_recording(rec)) < before

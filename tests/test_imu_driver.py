@@ -183,3 +183,34 @@ def test_other_imu_count_is_counted_not_delivered():
     out = dec.feed(encode_frame(0, 0, q3) + encode_frame(1, 10_000, q3[:2]))
     assert [f.seq for f in out] == [1]
     assert (dec.stats.other_count, dec.stats.other_n, dec.stats.bad_headers) == (1, 3, 0)
+
+
+def test_stray_frames_of_another_count_are_no_verdict():
+    """Isolated CRC-valid frames of another IMU count (garbage passing the CRC) neither stop a
+    run nor turn a later stall into a wrong-count message: only three in a row do."""
+    import os
+    import tty
+
+    from pcc_estimation.drivers.imu_protocol import encode_frame
+
+    m, s = os.openpty()
+    tty.setraw(m)
+    tty.setraw(s)
+    q2, q3 = np.tile([1.0, 0, 0, 0], (2, 1)), np.tile([1.0, 0, 0, 0], (3, 1))
+    seq = 0
+    with ImuStream(os.ttyname(s), n_imus=2, stall_timeout=0.5) as stream:
+        for _ in range(3):
+            for q in [q2] * 20 + [q3] + [q2] * 20:
+                os.write(m, encode_frame(seq, seq * 10000, q))
+                seq += 1
+            deadline = time.monotonic() + 5.0
+            got = 0
+            while got < 40 and time.monotonic() < deadline:
+                got += len(stream.read())
+            assert got == 40
+        assert stream.stats.other_count == 3
+        with pytest.raises(DeviceStalled):
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline:
+                stream.read()
+    os.close(m)

@@ -128,7 +128,6 @@ def run(args: argparse.Namespace) -> int:
         args,
         args.record,
         writes=(*RECORDING_FILES, *STREAMED_FILES, "truth.csv"),
-        fresh=STREAMED_FILES,
     )
     targets = _targets(args.target, args.segments, args.hold, args.max_bend)
     robot = _robot(args.segments, args.length)
@@ -162,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
             spool_radius=args.spool_radius,
             max_bend_deg=args.max_bend,
             bus_state_file=os.environ.get(SIM_BUS_STATE_ENV),
+            replace_recording=args.force,
         )
         print(run_.stats.summary())
         t, q_true, q_target = run_.t, run_.q_true, run_.q_target
@@ -255,6 +255,7 @@ def _on_hardware(args, robot, targets, est, open_loop: bool, duration: float) ->
         rate_hz=args.rate,
         spool_radius=args.spool_radius,
         max_bend_deg=args.max_bend,
+        replace_recording=args.force,
     )
     print(stats.summary())
     print(f"recorded the run in {args.record}")

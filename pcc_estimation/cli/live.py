@@ -111,7 +111,6 @@ def run(args: argparse.Namespace) -> int:
             args.record,
             writes=(*RECORDING_FILES, *STREAMED_FILES),
             inputs=[args.meta] if args.meta else [],
-            fresh=STREAMED_FILES,
         )
     est = _estimator(args.estimator, _parse_kv(args.param))
     # Leaving this block in any way (end, exception, signal) closes every device it opened.
@@ -140,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
             view=args.view,
             view_png=args.view_png,
             report=None if args.quiet else print,
+            replace_recording=args.force,
         )
     print(stats.summary())
     if args.record:

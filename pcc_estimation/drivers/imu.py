@@ -123,7 +123,8 @@ class ImuStream:
         frames = self.decoder.feed(data, now) if data else []
         s = self.stats
         stalled = not frames and now - self._last_frame > self.stall_timeout
-        if s.other_count >= _OTHER_COUNT_FRAMES or (stalled and s.other_count):
+        # Counted since the last frame of the expected count (a stray one is no verdict).
+        if s.other_count_run >= _OTHER_COUNT_FRAMES or (stalled and s.other_count_run):
             raise imu_count_error(self.port, s.other_n, self.decoder.expected_imus)
         if frames:
             self._last_frame = now

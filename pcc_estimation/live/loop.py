@@ -51,6 +51,7 @@ class LiveConfig:
     report_every: float = 1.0
     name: str = "live"
     raw: bool = False
+    replace_recording: bool = False
 
 
 def _tendon_positions(robot: RobotSpec, motor_cols: list[str]) -> list[int] | None:
@@ -127,7 +128,9 @@ class LiveRun:
         self.last_report = time.monotonic()
         try:
             if self.config.record is not None:
-                self.recorder = Recorder(self.config.record, meta, self.columns)
+                self.recorder = Recorder(
+                    self.config.record, meta, self.columns, replace=self.config.replace_recording
+                )
                 path = Path(self.config.record) / "estimates.csv"
                 self.est_file = open(path, "w", buffering=1)  # noqa: SIM115
             while True:
@@ -292,6 +295,7 @@ def run_live(
     view: ShapeView | None = None,
     control: ShapeLoop | None = None,
     warn: Callable[[str], None] = warn_stderr,
+    replace_recording: bool = False,
 ) -> LiveStats:
     """Run the live loop for ``duration`` seconds of stream time.
 
@@ -332,6 +336,8 @@ def run_live(
     warn : callable
         Receives one line per event worth a warning: the first bad report of each IMU, each
         board restart (default: stderr, ``pcc: warning: ...``).
+    replace_recording : bool
+        Replace an existing recording in ``record`` (``--force``) when the recording starts.
 
     Returns
     -------
@@ -344,7 +350,17 @@ def run_live(
         robot's; the calibration window has too few frames with good reports from every IMU
         (naming the IMUs), or the run ended before the window did.
     """
-    config = LiveConfig(robot, rate_hz, duration, record, calibration_s, report_every, name, raw)
+    config = LiveConfig(
+        robot,
+        rate_hz,
+        duration,
+        record,
+        calibration_s,
+        report_every,
+        name,
+        raw,
+        replace_recording=replace_recording,
+    )
     run = LiveRun(
         config,
         stream,
