@@ -15,8 +15,12 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from pcc_estimation.model.imu import B_BEND  # noqa: F401 (old import path)
 from pcc_estimation.model.imu import imu_residual_single as imu_residual
+from pcc_estimation.model.so3 import exp_so3_single as rodrigues  # noqa: F401 (old import path)
 from pcc_estimation.model.so3 import left_jacobian_inverse_single as left_jacobian_inverse
+from pcc_estimation.model.so3 import log_so3_single as so3_log  # noqa: F401 (old import path)
+from pcc_estimation.model.so3 import right_jacobian_single as right_jacobian  # noqa: F401
 from pcc_estimation.model.so3 import rot_z_single as rot_z
 
 Array = NDArray[np.float64]

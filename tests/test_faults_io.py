@@ -609,3 +609,24 @@ def test_force_keeps_the_old_recording_until_the_new_one_starts(tmp_path, capsys
     argv = ["live", "--sim", "--duration", "3", "--record", str(rec), "--force", "--quiet"]
     assert main(argv) == 0
     assert len(read_recording(rec)) < before
+
+
+@pytest.mark.parametrize("where", ["estimates", "geometry", "msg-def"])
+def test_binary_side_files_are_one_line(rec, tmp_path, capsys, where):
+    """Binary input in the files beside a recording or a bag is one line naming the file."""
+    binary = tmp_path / "bin.yaml"
+    binary.write_bytes(bytes(range(256)) * 2)
+    bag = tmp_path / "fake.bag"
+    bag.write_bytes(b"")
+    argv = {
+        "estimates": ["evaluate", rec, binary],
+        "geometry": ["import", "rosbag", bag, "--out", tmp_path / "o", "--imu", "/i"]
+        + ["--geometry", binary],
+        "msg-def": ["import", "rosbag", bag, "--out", tmp_path / "o", "--imu", "/a", "--imu"]
+        + ["/b", "--lengths", ".3", ".3", "--rate", "100", "--straight-until", "1"]
+        + ["--msg-def", f"a/b={binary}"],
+    }[where]
+    rc, err, _ = _pcc(argv, capsys)
+    assert rc == 2
+    line = _one_line(err, str(binary))
+    assert "not a text" in line or "cannot read estimates" in line, line

@@ -35,3 +35,18 @@ def test_every_package_folder_is_installed():
         if "__pycache__" not in p.parts
     }
     assert found | {"pcc_estimation.factors"} == listed
+
+
+def test_old_import_paths_still_work():
+    """Names moved by the restructuring stay importable where they were, for one release."""
+    from pcc_estimation.factors.pcc_factors import B_BEND, rodrigues, so3_log
+
+    from pcc_estimation.cli import cmd_compare, cmd_live, cmd_reprocess, cmd_simulate
+    from pcc_estimation.model import so3
+    from pcc_estimation.simulate import MOCAP_POS_NOISE, TENDON_ANGLES_DEG
+
+    assert callable(cmd_compare) and callable(cmd_live)
+    assert callable(cmd_reprocess) and callable(cmd_simulate)
+    assert rodrigues is so3.exp_so3_single and so3_log is so3.log_so3_single
+    assert B_BEND.shape == (3, 2) and MOCAP_POS_NOISE > 0
+    assert TENDON_ANGLES_DEG == (0.0, 120.0, 240.0)

@@ -14,6 +14,8 @@ from __future__ import annotations
 from ..devices import DEFAULT_MAX_BEND_DEG
 from ..devices import limited as _limited
 from ..devices import tendon_limits as _tendon_limits
+from .bench import run as cmd_bench
+from .calibrate import run as cmd_calibrate
 from .common import (
     DEFAULT_SCENARIO,
     SIM_BUS_STATE_ENV,
@@ -28,6 +30,14 @@ from .common import (
     _route_params,
 )
 from .compare import COMPARE_COLUMNS, _unique_labels
+from .compare import run as cmd_compare
+from .control import run as cmd_control
+from .evaluate import run as cmd_evaluate
+from .import_mocap import run as cmd_import_mocap
+from .import_rosbag import run as cmd_import_rosbag
+from .live import run as cmd_live
 from .main import build_parser, main
+from .reprocess import run as cmd_reprocess
+from .simulate import run as cmd_simulate
 
 __all__ = ["main", "build_parser"]

@@ -50,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
         est = pd.read_csv(args.estimates)
     except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as e:
         raise CliError(f"{args.estimates}: cannot read estimates ({e})") from None
+    except UnicodeDecodeError:
+        raise CliError(f"{args.estimates}: not a text CSV file (estimates expected)") from None
     ev.check_estimates(est, rec, source=str(args.estimates))
     errors = ev.frame_errors(rec, est)
     summary = ev.summarize(errors, rec, since=args.since)

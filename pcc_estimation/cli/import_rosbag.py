@@ -182,7 +182,10 @@ def run(args: argparse.Namespace) -> int:
         typename, sep, file = kv.partition("=")
         if not sep or not typename or not file:
             raise CliError(f"--msg-def expects TYPE=FILE.msg, got {kv!r}")
-        msg_defs[typename.strip()] = Path(file).read_text()
+        try:
+            msg_defs[typename.strip()] = Path(file).read_text()
+        except UnicodeDecodeError:
+            raise CliError(f"{file}: not a text file (a ROS .msg definition expected)") from None
     return _import(rb, args, meta, specs, section, msg_defs)
 
 

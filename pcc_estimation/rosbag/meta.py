@@ -35,6 +35,8 @@ def load_geometry(path: str | Path) -> dict[str, Any]:
         text = path.read_text()
     except OSError as e:
         raise RosbagError(f"{path}: cannot read ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise RosbagError(f"{path}: not a text file (YAML or JSON expected)") from None
     if path.suffix.lower() == ".json":
         try:
             d = json.loads(text)

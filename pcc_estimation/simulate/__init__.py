@@ -89,11 +89,18 @@ the writers) and :mod:`.options` (the ``pcc simulate`` options, made from the de
 
 from __future__ import annotations
 
+from ..model.tendons import DEFAULT_TENDON_ANGLES_DEG as TENDON_ANGLES_DEG
 from .motion import table_one_poses
 from .options import add_scenario_arguments, scenario_from_args
 from .presets import SCENARIOS
-from .scenario import MOTIONS, DriftJump, Scenario, ScenarioError
-from .sensors import GRAVITY, MAG_FIELD_UT, MAG_INCLINATION_DEG
+from .scenario import DEFAULT_TOTAL_LENGTH, MOTIONS, DriftJump, Scenario, ScenarioError
+from .sensors import (
+    GRAVITY,
+    MAG_FIELD_UT,
+    MAG_INCLINATION_DEG,
+    MOCAP_POS_NOISE,
+    MOCAP_ROT_NOISE_DEG,
+)
 from .simulation import simulate, simulate_recording, write_simulation
 
 __all__ = [
@@ -102,6 +109,10 @@ __all__ = [
     "GRAVITY",
     "MAG_FIELD_UT",
     "MAG_INCLINATION_DEG",
+    "DEFAULT_TOTAL_LENGTH",
+    "MOCAP_POS_NOISE",
+    "MOCAP_ROT_NOISE_DEG",
+    "TENDON_ANGLES_DEG",
     "DriftJump",
     "Scenario",
     "SCENARIOS",
