@@ -139,14 +139,26 @@ def test_force_replaces_and_keeps_other_files(rec, tmp_path, capsys):
 
 
 def test_streamed_files_start_anew_with_force(tmp_path):
+    """The check never deletes: with --force the recorder replaces the streamed files when the
+    new recording starts; other files in the folder stay."""
+    from pcc_estimation.recorder import Recorder
+    from pcc_estimation.recording import CalibrationSpec, Meta, RobotSpec, SegmentSpec
+
     folder = tmp_path / "live"
     folder.mkdir()
     for name in ("frames.csv", "estimates.csv", "meta.json", "notes.txt"):
         (folder / name).write_text("old\n")
     with pytest.raises(OutputError, match="not empty"):
-        check_output(folder, force=False, fresh=("frames.csv", "estimates.csv"))
-    check_output(folder, force=True, fresh=("frames.csv", "estimates.csv"))
-    assert sorted(p.name for p in folder.iterdir()) == ["meta.json", "notes.txt"]
+        check_output(folder, force=False)
+    check_output(folder, force=True)
+    assert (folder / "frames.csv").read_text() == "old\n"
+    meta = Meta(20.0, RobotSpec((SegmentSpec(0.3),)), CalibrationSpec(straight_until=1.0))
+    columns = ["t", "imu1_qw", "imu1_qx", "imu1_qy", "imu1_qz"]
+    with pytest.raises(FileExistsError):
+        Recorder(folder, meta, columns)
+    Recorder(folder, meta, columns, replace=True).close()
+    assert (folder / "frames.csv").read_text().splitlines() == [",".join(columns)]
+    assert (folder / "notes.txt").read_text() == "old\n"
 
 
 def test_refusal_through_a_real_process(rec):
