@@ -24,7 +24,14 @@ from ..drivers.imu_protocol import ImuFrame
 from ..drivers.motors import TendonMotors
 from ..estimators.base import Estimate, Estimator, Frame
 from ..recorder import Recorder
-from ..recording import QUAT_FAULTS, CalibrationSpec, Meta, RobotSpec, quaternion_faults
+from ..recording import (
+    QUAT_FAULTS,
+    CalibrationSpec,
+    Meta,
+    RobotSpec,
+    quaternion_faults,
+    quaternions_good_single,
+)
 from ..viewer import ShapeView
 from .frames import RawOrientations, StreamClock
 from .report import Reporter, status_line, warn_stderr
@@ -165,10 +172,10 @@ class LiveRun:
                 )
             return True
         quat = self._orientations(f, t)
-        faults = self._bad_reports(quat, f, t)
+        good = self._reports_good(quat, f, t)
         lengths = self.motors.read_lengths() if self.motors is not None else None
         tendons = None if self.tendon_of is None else lengths[self.tendon_of]
-        frame = Frame(t, quat, valid=not faults.any(), tendon_lengths=tendons)
+        frame = Frame(t, quat, valid=good, tendon_lengths=tendons)
         if self.recorder is not None:
             self.recorder.write(self._row(f, t, quat, lengths))
         if self.calibrated:
@@ -203,8 +210,11 @@ class LiveRun:
             raise DeviceError(f"{self.stream.port}: raw mode expected, the board sends fused")
         return self.raw(f, t)
 
-    def _bad_reports(self, quat: np.ndarray, f: ImuFrame, t: float) -> np.ndarray:
-        """The frame's fault code per IMU (0: good), counted, the first of each IMU warned."""
+    def _reports_good(self, quat: np.ndarray, f: ImuFrame, t: float) -> bool:
+        """True if every report of the frame is usable; bad ones counted per IMU and the first
+        of each IMU warned. The scalar check first: it is every frame's cost."""
+        if quaternions_good_single(quat):
+            return True
         faults = quaternion_faults(quat)
         for i in np.flatnonzero(faults):
             if not self.stats.bad[i]:
@@ -213,7 +223,7 @@ class LiveRun:
                     f"(frame {f.seq}); frames with a bad report are skipped and counted"
                 )
             self.stats.bad[i] += 1
-        return faults
+        return False
 
     def _row(self, f: ImuFrame, t: float, quat: np.ndarray, lengths) -> dict[str, float]:
         """The frames.csv row: orientations as used (raw signals too), tendon readings."""
