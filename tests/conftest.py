@@ -75,3 +75,7 @@ TOL_FLIP_REPAIR_DEG = 0.5
 TOL_SELF_TWIST_DEG = 1.0
 #: ... and the tip error after it above that after a declared calibration (bends), % of length.
 TOL_SELF_TIP_PCT = 0.1
+
+#: A value sent through a ``pcc-imu-frame/1`` comes back within this many of its LSBs (half an
+#: LSB of rounding, plus float rounding of the scale).
+TOL_FRAME_LSB = 0.5 + 1e-9
