@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import time
+import tty
 
 import numpy as np
 import pytest
@@ -135,6 +137,23 @@ def test_silence_is_reported(rng):
     board.close()
 
 
+def test_the_first_frame_gets_the_boards_start_up_time():
+    # Opening the port resets an Uno: nothing arrives for ~1.8 s, which is no stall yet.
+    m, s = os.openpty()
+    tty.setraw(m)
+    tty.setraw(s)
+    with ImuStream(os.ttyname(s), n_imus=1, stall_timeout=0.2, first_frame_timeout=0.8) as stream:
+        opened = time.monotonic()
+        while time.monotonic() - opened < 0.5:
+            assert stream.read() == []  # past stall_timeout, within the start-up time
+        with pytest.raises(DeviceStalled, match=r"s since the port was opened \(0 good"):
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline:
+                stream.read()
+        assert time.monotonic() - opened >= 0.8
+    os.close(m)
+
+
 def test_disconnect_is_reported(rng):
     q = _quats(rng, 20, 1)
     board = EmulatedImuBoard(q, rate_hz=100.0, faults=[Fault(10, "disconnect")])
@@ -188,8 +207,6 @@ def test_other_imu_count_is_counted_not_delivered():
 def test_stray_frames_of_another_count_are_no_verdict():
     """Isolated CRC-valid frames of another IMU count (garbage passing the CRC) neither stop a
     run nor turn a later stall into a wrong-count message: only three in a row do."""
-    import os
-    import tty
 
     from pcc_estimation.drivers.imu_protocol import encode_frame
 

@@ -57,6 +57,10 @@ class ImuStream:
         board that sends them is a :class:`DeviceError` saying both counts.
     stall_timeout : float
         Seconds without a valid frame before :class:`DeviceStalled`.
+    first_frame_timeout : float
+        Seconds allowed for the first frame after the port is opened (at least
+        ``stall_timeout``): opening the port resets an Arduino Uno, whose bootloader and
+        sensor set-up take about 1.8 s before it sends anything.
     serial_kwargs
         Passed to ``serial.Serial`` (e.g. ``rtscts``).
     """
@@ -67,10 +71,13 @@ class ImuStream:
         baudrate: int = 115200,
         n_imus: int | None = None,
         stall_timeout: float = 1.0,
+        first_frame_timeout: float = 5.0,
         **serial_kwargs: Any,
     ) -> None:
         self.port = port
         self.stall_timeout = stall_timeout
+        self.first_frame_timeout = max(first_frame_timeout, stall_timeout)
+        self._any_frame = False
         self.decoder = FrameDecoder(n_imus)
         try:
             self._serial = serial.Serial(port, baudrate, timeout=0.05, **serial_kwargs)
@@ -122,15 +129,18 @@ class ImuStream:
         now = time.monotonic()
         frames = self.decoder.feed(data, now) if data else []
         s = self.stats
-        stalled = not frames and now - self._last_frame > self.stall_timeout
+        limit = self.stall_timeout if self._any_frame else self.first_frame_timeout
+        stalled = not frames and now - self._last_frame > limit
         # Counted since the last frame of the expected count (a stray one is no verdict).
         if s.other_count_run >= _OTHER_COUNT_FRAMES or (stalled and s.other_count_run):
             raise imu_count_error(self.port, s.other_n, self.decoder.expected_imus)
         if frames:
             self._last_frame = now
+            self._any_frame = True
         elif stalled:
+            since = "" if self._any_frame else " since the port was opened"
             raise DeviceStalled(
-                f"{self.port}: no valid IMU frame for {now - self._last_frame:.1f} s "
+                f"{self.port}: no valid IMU frame for {now - self._last_frame:.1f} s{since} "
                 f"({s.frames} good, {s.crc_errors} CRC errors, {s.skipped_bytes} bytes skipped "
                 "so far): is the firmware running and the baud rate right?"
             )
