@@ -42,7 +42,7 @@ markdown_extensions:
   - pymdownx.snippets:
       # Pages include repository files (experiments/README.md, firmware/FRAME.md) so they stay
       # the one copy; a missing one fails the build.
-      base_path: ["."]
+      base_path: [!relative $config_dir]
       check_paths: true
 
 plugins:
