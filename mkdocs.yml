@@ -59,7 +59,7 @@ plugins:
             show_source: false
             show_root_heading: true
             show_root_full_path: true
-            show_submodules: true
+            show_submodules: false
             members_order: source
             heading_level: 2
             separate_signature: true

@@ -45,6 +45,7 @@ def test_every_verb_and_option_is_rendered(cli_reference):
     verbs = list(_subcommands(build_parser()))
     assert {" ".join(words) for words, _ in verbs} == set(sections)
     assert {"import rosbag", "import table"} <= set(sections)
+    assert text.startswith("## pcc\n") and "--debug" in text.split("## pcc ", 1)[0]
     for words, sub in verbs:
         body = sections[" ".join(words)]
         assert f"usage: pcc {' '.join(words)}" in body

@@ -87,7 +87,7 @@ def _text(parser: argparse.ArgumentParser, text: str) -> str:
 
 
 def _verb_section(words: tuple[str, ...], summary: str, parser: argparse.ArgumentParser) -> str:
-    parts = [f"## pcc {' '.join(words)}", ""]
+    parts = [f"## {' '.join(('pcc', *words))}", ""]
     if summary:
         parts += [f"<p><em>{html.escape(summary)}</em></p>", ""]
     parts += ["```text", _usage(parser), "```", ""]
@@ -119,13 +119,15 @@ def render_cli_reference(parser: argparse.ArgumentParser | None = None) -> str:
     Returns
     -------
     str
-        One ``## pcc VERB`` section per sub-command (nested ones as ``## pcc import rosbag``).
+        A ``## pcc`` section (the options every verb shares), then one ``## pcc VERB``
+        section per sub-command (nested ones as ``## pcc import rosbag``).
     """
     if parser is None:
         from pcc_estimation.cli.main import build_parser
 
         parser = build_parser()
-    return "\n".join(_verb_section(*verb) for verb in _verbs(parser))
+    verbs = [_verb_section(*verb) for verb in _verbs(parser)]
+    return "\n".join([_verb_section((), "", parser), *verbs])
 
 
 def on_page_markdown(markdown: str, page: Any, **kwargs: Any) -> str:
