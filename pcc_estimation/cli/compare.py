@@ -8,7 +8,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from ..argtypes import int_at_least
@@ -143,11 +142,11 @@ def _write_results(label: str, rec: Recording, names: list[str], runs, out: Path
             {"recording": label, "estimator": name, "rec": rec, "est": df, "seconds": seconds}
         )
     if errs:
-        ev.plot_tip_error(errs, out / f"{label}.tip_error.png", title=label)
-        ev.plot_drift(rec, ests, out / f"{label}.drift.png")
-        ev.plot_q(rec, ests, out / f"{label}.q.png")
-        times = _shape_instants(rec)
-        ev.plot_shapes(rec, ests, times, out / f"{label}.shapes.png")
+        ev.plot_tip_error(errs, out / f"{label}.tip_error.png", title=label, rec=rec)
+        ev.plot_drift(rec, ests, out / f"{label}.drift.png", title=label)
+        ev.plot_q(rec, ests, out / f"{label}.q.png", title=label)
+        times = ev.shape_instants(rec)
+        ev.plot_shapes(rec, ests, times, out / f"{label}.shapes.png", title=label)
     return rows
 
 
@@ -202,11 +201,3 @@ def _compare_task(
     t0 = time.perf_counter()
     df = est.run(rec, cal, progress=progress)
     return df, time.perf_counter() - t0
-
-
-def _shape_instants(rec: Recording) -> list[float]:
-    """Three instants after calibration, spread over the recording, for shape figures."""
-    t_after = rec.t[rec.valid & (rec.t > rec.meta.calibration.straight_until)]
-    if len(t_after) == 0:
-        return [float(rec.t[-1])]
-    return [float(np.quantile(t_after, f)) for f in (0.2, 0.55, 0.95)]

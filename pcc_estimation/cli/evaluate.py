@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 import pandas as pd
@@ -59,12 +60,37 @@ def run(args: argparse.Namespace) -> int:
     if args.figures:
         fig_dir = Path(args.figures)
         fig_dir.mkdir(parents=True, exist_ok=True)
-        name = Path(args.estimates).stem
-        tip, q, drift = (fig_dir / f for f in ev.EVALUATE_FIGURES)
+        name = estimator_label(args.estimates)
+        tip, q, drift, shapes = (fig_dir / f for f in ev.EVALUATE_FIGURES)
         paths = [
-            ev.plot_tip_error({name: errors}, tip),
+            ev.plot_tip_error({name: errors}, tip, rec=rec),
             ev.plot_q(rec, {name: est}, q),
             ev.plot_drift(rec, {name: est}, drift),
+            ev.plot_shapes(rec, {name: est}, ev.shape_instants(rec), shapes),
         ]
         print("figures: " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def estimator_label(path: str | Path) -> str:
+    """The name figures give the estimates in ``path``: the estimator's, where the file name
+    holds one (``pcc compare`` writes ``REC.ESTIMATOR.csv``; ``graph.csv``, ``run1-ekf.csv``),
+    else the file's name (estimate CSVs do not record their estimator).
+
+    Parameters
+    ----------
+    path : str or Path
+        Estimate CSV.
+
+    Returns
+    -------
+    str
+    """
+    from ..estimators import ESTIMATORS
+
+    stem = Path(path).stem
+    # longest names first: "closed-form" must not be read as another name inside it
+    for name in sorted(ESTIMATORS, key=len, reverse=True):
+        if re.search(rf"(?:^|[._-]){re.escape(name)}(?:$|[._-])", stem):
+            return name
+    return Path(path).name

@@ -61,7 +61,20 @@ from .oracle import (
     pcc_oracle,
 )
 from .plots import EVALUATE_FIGURES as EVALUATE_FIGURES
-from .plots import plot_drift, plot_q, plot_shapes, plot_tip_error
+from .plots import (
+    drift_figure,
+    estimator_style,
+    figure_title,
+    plot_drift,
+    plot_q,
+    plot_shapes,
+    plot_tip_error,
+    q_figure,
+    recording_name,
+    shape_instants,
+    shapes_figure,
+    tip_error_figure,
+)
 from .tables import EvaluationRun, evaluation_table, format_summary, format_table
 
 __all__ = [
@@ -81,6 +94,14 @@ __all__ = [
     "plot_drift",
     "plot_q",
     "plot_shapes",
+    "tip_error_figure",
+    "drift_figure",
+    "q_figure",
+    "shapes_figure",
+    "shape_instants",
+    "recording_name",
+    "figure_title",
+    "estimator_style",
     "FLIP_DEG",
     "FLIP_SHIFT_M",
     "ORACLE_LENGTHS",

@@ -1,5 +1,14 @@
 """Every figure of an evaluation; matplotlib is imported here only, and lazily (on the first
 figure), so reading and measuring runs never needs it.
+
+Figures are meant to read at a glance when estimators agree to a fraction of a degree: the time
+series are small multiples, one row per estimator (so identical traces never hide each other),
+each against the truth drawn on top in black; the calibration windows of the recording are
+shaded and named in the legend, which sits outside the data; the title names the recording and
+the estimators. Each estimator keeps one color of the Okabe-Ito palette (safe for color-blind
+readers), line style and marker in every figure. The builders (``*_figure``) return the
+matplotlib Figure, the ``plot_*`` functions write it as PNG (title and legend labels also in the
+PNG's ``Title`` and ``Description`` text fields).
 """
 
 from __future__ import annotations
@@ -21,11 +30,25 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 #: The figures ``pcc evaluate --figures DIR`` writes into DIR.
-EVALUATE_FIGURES = ("tip_error.png", "q.png", "drift.png")
+EVALUATE_FIGURES = ("tip_error.png", "q.png", "drift.png", "shapes.png")
+
+# Okabe & Ito's color-blind-safe palette without its black (the truth's color) and with its
+# yellow last (faint on white).
+_PALETTE = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F0E442")
+_LINESTYLES: tuple[Any, ...] = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 1)))
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X")
+_TRUTH_STYLE: dict[str, Any] = {"color": "k", "lw": 0.7, "zorder": 5}
+# The recording's calibration windows: (label, face color, hatch).
+_WINDOW_STYLES = {
+    "straight": ("calibration: straight and still", "0.82", None),
+    "bends": ("calibration: bends", "#56B4E9", None),
+    "mocap": ("calibration: motion capture", "none", "///"),
+}
+_SAMPLES_PER_SEGMENT = 20  # backbone points per segment in shape figures
 
 
 # --------------------------------------------------------------------------------------------
-# Figures
+# Shared pieces
 # --------------------------------------------------------------------------------------------
 def _new_figure(figsize: tuple[float, float]) -> Figure:
     """A figure on an Agg canvas, independent of pyplot (no display, no global state)."""
@@ -38,26 +61,207 @@ def _new_figure(figsize: tuple[float, float]) -> Figure:
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
-    path = atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+    legend = fig.legends[0] if fig.legends else None
+    labels = [t.get_text() for t in legend.get_texts()] if legend is not None else []
+    metadata = {
+        "Title": fig.get_suptitle().replace("\n", " "),
+        "Description": "legend: " + "; ".join(labels),
+    }
+    path = atomic_write(
+        path, lambda tmp: fig.savefig(tmp, dpi=120, format="png", metadata=metadata)
+    )
     fig.clear()
     return path
 
 
-def _colors(count: int) -> list[Any]:
-    from matplotlib import colormaps
+def estimator_style(k: int) -> dict[str, Any]:
+    """Color, line style and marker of the ``k``-th estimator of a figure (the same in all).
 
-    cmap = colormaps["tab10"]
-    return [cmap(k % 10) for k in range(count)]
+    Parameters
+    ----------
+    k : int
+        Position of the estimator in the figure's mapping, from 0.
+
+    Returns
+    -------
+    dict
+        ``color``, ``ls`` and ``marker`` keyword arguments of matplotlib's ``plot``.
+    """
+    return {
+        "color": _PALETTE[k % len(_PALETTE)],
+        "ls": _LINESTYLES[k % len(_LINESTYLES)],
+        "marker": _MARKERS[k % len(_MARKERS)],
+    }
 
 
-def _mark_calibration(ax: Any, rec: Recording) -> None:
-    ax.axvspan(
-        float(np.nanmin(rec.t)),
-        rec.meta.calibration.straight_until,
-        color="0.9",
-        zorder=0,
-        label="_calibration",
-    )
+def recording_name(rec: Recording) -> str:
+    """The name figures give ``rec``: ``meta.json``'s ``name``, else its folder's name.
+
+    Parameters
+    ----------
+    rec : Recording
+
+    Returns
+    -------
+    str
+    """
+    if rec.meta.name:
+        return rec.meta.name
+    source = Path(rec.source)
+    return source.parent.name if source.suffix == ".csv" else source.name or "recording"
+
+
+def figure_title(what: str, recording: str, estimators: Sequence[str]) -> str:
+    """A figure's title: what it shows, on which recording, of which estimators.
+
+    Parameters
+    ----------
+    what : str
+        E.g. ``"tip error"``.
+    recording : str
+        Name of the recording (:func:`recording_name`), may be empty.
+    estimators : sequence of str
+        Estimator labels.
+
+    Returns
+    -------
+    str
+    """
+    head = f"{recording}: {what}" if recording else what
+    return f"{head} of {', '.join(estimators)}" if estimators else head
+
+
+def _windows(rec: Recording) -> list[tuple[str, float, float]]:
+    """The calibration windows of ``rec``: (kind, start, end) in s, kinds of _WINDOW_STYLES."""
+    cal = rec.meta.calibration
+    t0 = float(np.nanmin(rec.t))
+    out = [("straight", t0, cal.straight_until)]
+    out += [("bends", b.start, b.end) for b in cal.bends]
+    if cal.mocap_until is not None:
+        out.append(("mocap", t0, cal.mocap_until))
+    return out
+
+
+def _shade_windows(ax: Any, rec: Recording | None) -> None:
+    if rec is None:
+        return
+    for kind, start, end in _windows(rec):
+        _, face, hatch = _WINDOW_STYLES[kind]
+        ax.axvspan(start, end, facecolor=face, hatch=hatch, edgecolor="0.55", lw=0.0, zorder=0)
+        if kind == "bends":
+            ax.patches[-1].set_alpha(0.3)
+
+
+def _window_handles(rec: Recording | None) -> list[Any]:
+    """Legend entries of the windows :func:`_shade_windows` draws, one per kind."""
+    from matplotlib.patches import Patch
+
+    if rec is None:
+        return []
+    handles = []
+    for kind in dict.fromkeys(k for k, _, _ in _windows(rec)):
+        label, face, hatch = _WINDOW_STYLES[kind]
+        alpha = 0.3 if kind == "bends" else None
+        handles.append(
+            Patch(facecolor=face, hatch=hatch, edgecolor="0.55", lw=0.0, alpha=alpha, label=label)
+        )
+    return handles
+
+
+def _line_handle(label: str, **style: Any) -> Any:
+    from matplotlib.lines import Line2D
+
+    return Line2D([], [], label=label, **style)
+
+
+def _title_and_legend(fig: Figure, title: str, handles: list[Any]) -> None:
+    """The title above the panels (wrapped to the figure's width), one legend for the whole
+    figure below them (never on the data)."""
+    import textwrap
+
+    fig.suptitle(textwrap.fill(title, width=int(11 * fig.get_figwidth())))
+    if handles:
+        fig.legend(
+            handles=handles,
+            loc="outside lower center",
+            ncols=min(len(handles), 7),
+            fontsize="small",
+            frameon=False,
+        )
+
+
+def _reference_handles(truth: bool, rec: Recording | None) -> list[Any]:
+    """Legend entries of the small multiples: the truth and the windows (the estimators name
+    their rows)."""
+    return ([_line_handle("truth", **_TRUTH_STYLE)] if truth else []) + _window_handles(rec)
+
+
+def _trace(ax: Any, t: Array, values: Array, k: int) -> None:
+    """One estimator's time series in its color, under the truth and wider: where the two
+    agree, the estimate shows as a colored edge around the black line."""
+    ax.plot(t, values, color=estimator_style(k)["color"], lw=1.3, zorder=3)
+
+
+def _small_multiples(fig: Figure, rows: int, cols: int) -> Array:
+    """A (rows, cols) grid of axes sharing t, each column sharing its y axis."""
+    axes = fig.subplots(rows, cols, sharex=True, sharey="col", squeeze=False)
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
+        ax.tick_params(labelsize="small")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    return axes
+
+
+def _row_label(ax: Any, label: str, k: int, unit: str) -> None:
+    ax.set_ylabel(f"{label}\n{unit}", color=estimator_style(k)["color"], fontweight="bold")
+
+
+# --------------------------------------------------------------------------------------------
+# Time series
+# --------------------------------------------------------------------------------------------
+def tip_error_figure(
+    errors_by_estimator: Mapping[str, pd.DataFrame],
+    title: str = "",
+    log: bool = False,
+    rec: Recording | None = None,
+) -> Figure:
+    """The figure of :func:`plot_tip_error`.
+
+    Parameters
+    ----------
+    errors_by_estimator, title, log, rec
+        As in :func:`plot_tip_error`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    labels = list(errors_by_estimator)
+    rows = max(len(labels), 1)
+    fig = _new_figure((8.0, 1.35 * rows + 1.3))
+    axes = _small_multiples(fig, rows, 1)[:, 0]
+    since = rec.meta.calibration.straight_until if rec is not None else -np.inf
+    for k, (label, errors) in enumerate(errors_by_estimator.items()):
+        ax = axes[k]
+        t = errors[schema.T].to_numpy(float)
+        err = errors["tip_err_pct"].to_numpy(float)
+        _shade_windows(ax, rec)
+        _trace(ax, t, err, k)
+        after = err[(t > since) & np.isfinite(err)]
+        if len(after):  # above the panel: a corner of it would hide data
+            ax.set_title(
+                f"t > {since:g} s: mean {after.mean():.2f} %, max {after.max():.2f} %",
+                loc="right",
+                fontsize="small",
+                pad=2.0,
+            )
+        _row_label(ax, label, k, "[% of length]")
+    if log:
+        axes[0].set_yscale("log")
+    name = title or (recording_name(rec) if rec is not None else "")
+    _title_and_legend(fig, figure_title("tip error", name, labels), _window_handles(rec))
+    return fig
 
 
 def plot_tip_error(
@@ -65,8 +269,9 @@ def plot_tip_error(
     path: str | Path,
     title: str = "",
     log: bool = False,
+    rec: Recording | None = None,
 ) -> Path:
-    """Tip error over time, one line per estimator.
+    """Tip error over time, one panel per estimator (shared axes).
 
     Parameters
     ----------
@@ -75,36 +280,67 @@ def plot_tip_error(
     path : str or Path
         PNG file to write (parent folders are created).
     title : str
+        Name of the recording in the title (default: ``rec``'s, see :func:`recording_name`).
     log : bool
         Logarithmic y axis.
+    rec : Recording, optional
+        The recording evaluated: its calibration windows are shaded, and each panel gives the
+        mean and max error after the straight window (the frames ``pcc evaluate`` summarizes
+        by default).
 
     Returns
     -------
     Path
         ``path``.
     """
-    fig = _new_figure((8.0, 4.0))
-    ax = fig.add_subplot()
-    for color, (label, errors) in zip(
-        _colors(len(errors_by_estimator)), errors_by_estimator.items(), strict=True
-    ):
-        ax.plot(errors[schema.T], errors["tip_err_pct"], color=color, lw=1.0, label=label)
-    if log:
-        ax.set_yscale("log")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("tip error [% of length]")
-    ax.grid(True, alpha=0.3)
-    if title:
-        ax.set_title(title)
-    if errors_by_estimator:
-        ax.legend()
-    return _save(fig, path)
+    return _save(tip_error_figure(errors_by_estimator, title, log, rec), path)
+
+
+def drift_figure(
+    rec: Recording, estimates_by_estimator: Mapping[str, pd.DataFrame], title: str = ""
+) -> Figure:
+    """The figure of :func:`plot_drift`.
+
+    Parameters
+    ----------
+    rec, estimates_by_estimator, title
+        As in :func:`plot_drift`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    truth = rec.gt_drift()
+    labels = list(estimates_by_estimator)
+    rows = max(len(labels), 1)
+    fig = _new_figure((max(8.0, 4.0 * rec.n), 1.35 * rows + 1.3))
+    axes = _small_multiples(fig, rows, rec.n)
+    for k, (label, est) in enumerate(estimates_by_estimator.items()):
+        for i in range(1, rec.n + 1):
+            ax = axes[k, i - 1]
+            _shade_windows(ax, rec)
+            theta = est[schema.est_drift(i)].to_numpy(float)
+            _trace(ax, est[schema.T].to_numpy(float), np.degrees(theta), k)
+            if truth is not None:
+                ax.plot(rec.t, np.degrees(truth[:, i - 1]), **_TRUTH_STYLE)
+        _row_label(axes[k, 0], label, k, "[deg]")
+    for i, ax in enumerate(axes[0], start=1):
+        ax.set_title(f"IMU {i} drift about gravity", fontsize="medium")
+    name = title or recording_name(rec)
+    _title_and_legend(
+        fig, figure_title("drift", name, labels), _reference_handles(truth is not None, rec)
+    )
+    return fig
 
 
 def plot_drift(
-    rec: Recording, estimates_by_estimator: Mapping[str, pd.DataFrame], path: str | Path
+    rec: Recording,
+    estimates_by_estimator: Mapping[str, pd.DataFrame],
+    path: str | Path,
+    title: str = "",
 ) -> Path:
-    """Estimated drift of every IMU over time against the truth, one subplot per IMU, deg.
+    """Estimated drift of every IMU over time against the truth, deg: one row of panels per
+    estimator, one column per IMU.
 
     Parameters
     ----------
@@ -114,37 +350,64 @@ def plot_drift(
         Estimator label -> estimates (``t``, ``imu{i}_drift`` in rad).
     path : str or Path
         PNG file to write.
+    title : str
+        Name of the recording in the title (default: :func:`recording_name`).
 
     Returns
     -------
     Path
     """
-    n = rec.n
-    truth = rec.gt_drift()
-    fig = _new_figure((8.0, 2.2 * n + 0.6))
-    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
-    colors = _colors(len(estimates_by_estimator))
-    for i, ax in enumerate(axes, start=1):
-        _mark_calibration(ax, rec)
-        if truth is not None:
-            ax.plot(rec.t, np.degrees(truth[:, i - 1]), color="k", lw=2.5, alpha=0.7, label="truth")
-        for color, (label, est) in zip(colors, estimates_by_estimator.items(), strict=True):
-            theta = est[schema.est_drift(i)].to_numpy(float)
-            ax.plot(est[schema.T], np.degrees(theta), color=color, lw=1.0, label=label)
-        ax.set_ylabel(f"IMU {i} drift [deg]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best", fontsize="small")
-    axes[-1].set_xlabel("t [s]")
-    return _save(fig, path)
+    return _save(drift_figure(rec, estimates_by_estimator, title), path)
+
+
+def q_figure(
+    rec: Recording, estimates_by_estimator: Mapping[str, pd.DataFrame], title: str = ""
+) -> Figure:
+    """The figure of :func:`plot_q`.
+
+    Parameters
+    ----------
+    rec, estimates_by_estimator, title
+        As in :func:`plot_q`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    truth = rec.gt_q()
+    labels = list(estimates_by_estimator)
+    rows = max(len(labels), 1)
+    fig = _new_figure((max(8.0, 2.6 * 2 * rec.n), 1.35 * rows + 1.3))
+    axes = _small_multiples(fig, rows, 2 * rec.n)
+    for k, (label, est) in enumerate(estimates_by_estimator.items()):
+        for i in range(1, rec.n + 1):
+            for c, column in enumerate(schema.est_q(i)):
+                ax = axes[k, 2 * (i - 1) + c]
+                _shade_windows(ax, rec)
+                v = est[column].to_numpy(float)
+                _trace(ax, est[schema.T].to_numpy(float), np.degrees(v), k)
+                if truth is not None:
+                    ax.plot(rec.t, np.degrees(truth[:, i - 1, c]), **_TRUTH_STYLE)
+        _row_label(axes[k, 0], label, k, "[deg]")
+    for j, ax in enumerate(axes[0]):
+        ax.set_title(f"segment {j // 2 + 1} d{'xy'[j % 2]}", fontsize="medium")
+    name = title or recording_name(rec)
+    _title_and_legend(
+        fig, figure_title("bending q", name, labels), _reference_handles(truth is not None, rec)
+    )
+    return fig
 
 
 def plot_q(
-    rec: Recording, estimates_by_estimator: Mapping[str, pd.DataFrame], path: str | Path
+    rec: Recording,
+    estimates_by_estimator: Mapping[str, pd.DataFrame],
+    path: str | Path,
+    title: str = "",
 ) -> Path:
     """Estimated ``dx, dy`` of every segment over time against the truth, deg.
 
-    One row of subplots per segment, ``dx`` left and ``dy`` right; truth ``gt_seg{i}_dx/dy`` in
-    black when present.
+    One row of panels per estimator, columns ``seg1 dx, seg1 dy, seg2 dx, ..``; truth
+    ``gt_seg{i}_dx/dy`` in black when present.
 
     Parameters
     ----------
@@ -153,38 +416,35 @@ def plot_q(
         Estimator label -> estimates (``t``, ``seg{i}_dx, seg{i}_dy`` in rad).
     path : str or Path
         PNG file to write.
+    title : str
+        Name of the recording in the title (default: :func:`recording_name`).
 
     Returns
     -------
     Path
     """
-    n = rec.n
-    truth = rec.gt_q()
-    fig = _new_figure((10.0, 2.2 * n + 0.6))
-    axes = fig.subplots(n, 2, sharex=True, squeeze=False)
-    colors = _colors(len(estimates_by_estimator))
-    for i in range(1, n + 1):
-        for k, a in enumerate("xy"):
-            ax = axes[i - 1, k]
-            _mark_calibration(ax, rec)
-            if truth is not None:
-                ax.plot(
-                    rec.t,
-                    np.degrees(truth[:, i - 1, k]),
-                    color="k",
-                    lw=2.5,
-                    alpha=0.7,
-                    label="truth",
-                )
-            for color, (label, est) in zip(colors, estimates_by_estimator.items(), strict=True):
-                v = est[schema.est_q(i)[k]].to_numpy(float)
-                ax.plot(est[schema.T], np.degrees(v), color=color, lw=1.0, label=label)
-            ax.set_ylabel(f"seg {i} d{a} [deg]")
-            ax.grid(True, alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize="small")
-    for ax in axes[-1]:
-        ax.set_xlabel("t [s]")
-    return _save(fig, path)
+    return _save(q_figure(rec, estimates_by_estimator, title), path)
+
+
+# --------------------------------------------------------------------------------------------
+# Shapes
+# --------------------------------------------------------------------------------------------
+def shape_instants(rec: Recording) -> list[float]:
+    """Three instants after the straight calibration window, spread over the recording.
+
+    Parameters
+    ----------
+    rec : Recording
+
+    Returns
+    -------
+    list of float
+        Times, s (the last frame's alone when nothing follows the window).
+    """
+    t_after = rec.t[rec.valid & (rec.t > rec.meta.calibration.straight_until)]
+    if len(t_after) == 0:
+        return [float(rec.t[-1])]
+    return [float(np.quantile(t_after, f)) for f in (0.2, 0.55, 0.95)]
 
 
 def _set_equal_3d(ax: Any, points: Array) -> None:
@@ -197,43 +457,44 @@ def _set_equal_3d(ax: Any, points: Array) -> None:
     ax.set_xlim(center[0] - half, center[0] + half)
     ax.set_ylim(center[1] - half, center[1] + half)
     ax.set_zlim(center[2] - half, center[2] + half)
-    ax.set_box_aspect((1.0, 1.0, 1.0), zoom=0.85)  # room for labels
+    ax.set_box_aspect((1.0, 1.0, 1.0), zoom=0.8)  # room for the axis labels
 
 
-def plot_shapes(
+def _tidy_3d(ax: Any) -> None:
+    """Few ticks, small labels: 3D tick labels otherwise run into each other."""
+    from matplotlib.ticker import MaxNLocator
+
+    for axis, name in ((ax.xaxis, "x"), (ax.yaxis, "y"), (ax.zaxis, "z")):
+        axis.set_major_locator(MaxNLocator(4))
+        axis.set_label_text(f"{name} [m]", fontsize="small")
+        axis.labelpad = 1.0
+    ax.tick_params(labelsize="x-small", pad=0.0)
+
+
+def shapes_figure(
     rec: Recording,
     estimates_by_estimator: Mapping[str, pd.DataFrame],
     times: Sequence[float],
-    path: str | Path,
-) -> Path:
-    """Reconstructed 3D backbones at chosen instants against the truth (like the seed's Fig. 8).
-
-    One 3D subplot per instant (the frame nearest to it), equal aspect, in W (m). The truth is
-    black: the backbone of ``gt_q`` or, with motion capture, the base and segment-tip bodies
-    joined by dotted lines. Each estimator is a color; frames it could not estimate are left out.
+    title: str = "",
+) -> Figure:
+    """The figure of :func:`plot_shapes`.
 
     Parameters
     ----------
-    rec : Recording
-        With truth (see the module docstring).
-    estimates_by_estimator : mapping of str to DataFrame
-        Estimator label -> estimates of ``rec``.
-    times : sequence of float
-        Instants, s.
-    path : str or Path
-        PNG file to write.
+    rec, estimates_by_estimator, times, title
+        As in :func:`plot_shapes`.
 
     Returns
     -------
-    Path
+    matplotlib.figure.Figure
     """
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3d projection)
 
     truth = _truth(rec)
+    labels = list(estimates_by_estimator)
     cols = max(1, min(len(times), 4))
     rows = max(1, -(-len(times) // cols))
-    fig = _new_figure((3.6 * cols, 3.8 * rows))
-    colors = _colors(len(estimates_by_estimator))
+    fig = _new_figure((max(3.4 * cols, 6.0), 3.3 * rows + 1.0))
     valid_t = np.where(np.isfinite(rec.t), rec.t, np.inf)
     base_ok = np.isfinite(truth.R_W_0).all(axis=(1, 2)) & np.isfinite(truth.p_W_0).all(axis=1)
     shapes = {}
@@ -247,30 +508,75 @@ def plot_shapes(
         if rec.has(*gt_len)
         else np.broadcast_to(rec.robot.lengths, (len(rec), rec.n))
     )
-    for k, time in enumerate(times):
-        ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
+    # Estimates that agree would hide each other: each is drawn narrower than the one before
+    # it, so coinciding shapes show as nested strokes, and the truth goes on top of them all.
+    widths = np.linspace(1.8 + 0.6 * (len(labels) - 1), 1.8, max(len(labels), 1))
+    tips = slice(_SAMPLES_PER_SEGMENT, None, _SAMPLES_PER_SEGMENT)
+    truth_style = {"color": "k", "lw": 1.0, "ls": "--", "zorder": 10}
+    for j, time in enumerate(times):
+        ax = fig.add_subplot(rows, cols, j + 1, projection="3d", computed_zorder=False)
         f = int(np.argmin(np.abs(valid_t - time)))
         drawn = []
-        if truth.q is not None:
-            pts = backbone_points(truth.q[f], truth_lengths[f], truth.R_W_0[f], truth.p_W_0[f])
-            ax.plot(*pts.T, color="k", lw=3.5, alpha=0.8, label="truth")
+        for k, (ok, q, lengths) in enumerate(shapes.values()):
+            if not ok[f]:
+                continue
+            pts = backbone_points(
+                q[f], lengths[f], truth.R_W_0[f], truth.p_W_0[f], _SAMPLES_PER_SEGMENT
+            )
+            ax.plot(*pts.T, lw=widths[k], ms=5, markevery=tips, **estimator_style(k))
             drawn.append(pts)
+        if truth.q is not None:
+            pts = backbone_points(
+                truth.q[f], truth_lengths[f], truth.R_W_0[f], truth.p_W_0[f], _SAMPLES_PER_SEGMENT
+            )
+            ax.plot(*pts.T, marker="o", ms=3, mfc="k", markevery=tips, **truth_style)
         else:
             pts = np.vstack([truth.p_W_0[f][None], truth.p_W_i[f]])
             pts = pts[np.isfinite(pts).all(axis=1)]
-            ax.plot(*pts.T, color="k", ls=":", marker="o", ms=4, label="truth")
-            drawn.append(pts)
-        for color, (label, (ok, q, lengths)) in zip(colors, shapes.items(), strict=True):
-            if not ok[f]:
-                continue
-            pts = backbone_points(q[f], lengths[f], truth.R_W_0[f], truth.p_W_0[f])
-            ax.plot(*pts.T, color=color, lw=1.5, label=label)
-            drawn.append(pts)
+            ax.plot(*pts.T, marker="o", ms=3, mfc="k", **truth_style)
+        drawn.append(pts)
         _set_equal_3d(ax, np.vstack(drawn))
-        ax.set_title(f"t = {rec.t[f]:.1f} s")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_zlabel("z [m]")
-        if k == 0:
-            ax.legend(loc="upper left", fontsize="small")
-    return _save(fig, path)
+        _tidy_3d(ax)
+        ax.set_title(f"t = {rec.t[f]:.1f} s", fontsize="medium", pad=0.0)
+    truth_label = "truth" if truth.q is not None else "truth (motion capture)"
+    handles = [_line_handle(truth_label, marker="o", ms=3, mfc="k", **truth_style)]
+    handles += [
+        _line_handle(label, lw=widths[k], ms=5, **estimator_style(k))
+        for k, label in enumerate(labels)
+    ]
+    _title_and_legend(fig, figure_title("shapes", title or recording_name(rec), labels), handles)
+    return fig
+
+
+def plot_shapes(
+    rec: Recording,
+    estimates_by_estimator: Mapping[str, pd.DataFrame],
+    times: Sequence[float],
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """Reconstructed 3D backbones at chosen instants against the truth (like the seed's Fig. 8).
+
+    One 3D panel per instant (the frame nearest to it), equal aspect, in W (m). The truth is
+    black and dashed, on top: the backbone of ``gt_q`` or, with motion capture, the base and
+    segment-tip bodies joined. Each estimator has its color, line style and a marker at each
+    segment tip, the first the widest; frames it could not estimate are left out.
+
+    Parameters
+    ----------
+    rec : Recording
+        With truth (see the module docstring).
+    estimates_by_estimator : mapping of str to DataFrame
+        Estimator label -> estimates of ``rec``.
+    times : sequence of float
+        Instants, s (:func:`shape_instants` chooses three).
+    path : str or Path
+        PNG file to write.
+    title : str
+        Name of the recording in the title (default: :func:`recording_name`).
+
+    Returns
+    -------
+    Path
+    """
+    return _save(shapes_figure(rec, estimates_by_estimator, times, title), path)
