@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
 import pandas as pd
 import pytest
+from PIL import Image
 
+from pcc_estimation import evaluation as ev
 from pcc_estimation.cli import main
+from pcc_estimation.cli.evaluate import estimator_label
 
 
 @pytest.fixture
@@ -33,6 +38,13 @@ def test_simulate_reprocess_evaluate(rec_dir, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "tip_err_pct" in out and "drift_err_deg" in out
     assert (figs / "tip_error.png").stat().st_size > 1000
+    name = json.loads((rec_dir / "meta.json").read_text())["name"]
+    shown = {"tip_error.png": "tip error", "q.png": "bending q", "drift.png": "drift"}
+    shown["shapes.png"] = "shapes"
+    assert set(shown) == set(ev.EVALUATE_FIGURES)
+    for fig, what in shown.items():
+        with Image.open(figs / fig) as png:  # named after the estimator, not the file
+            assert png.text["Title"] == f"{name}: {what} of closed-form"
 
 
 def test_compare_on_recordings(rec_dir, tmp_path, capsys):
@@ -50,7 +62,24 @@ def test_compare_on_recordings(rec_dir, tmp_path, capsys):
         "smoother",
         "ekf",
     }
-    assert (out / "rec.shapes.png").exists()
+    for fig in ("tip_error", "q", "drift", "shapes"):
+        with Image.open(out / f"rec.{fig}.png") as png:
+            assert png.text["Title"].startswith("rec: ")
+            assert png.text["Title"].endswith(", ".join(summary["estimator"]))
+
+
+@pytest.mark.parametrize(
+    ("path", "label"),
+    [
+        ("out/seed-static.closed-form.csv", "closed-form"),
+        ("graph.csv", "graph"),
+        ("run1-ekf.csv", "ekf"),
+        ("rec/estimates.csv", "estimates.csv"),
+        ("e.csv", "e.csv"),
+    ],
+)
+def test_evaluate_names_the_estimator(path, label) -> None:
+    assert estimator_label(path) == label
 
 
 def test_compare_numbers_match_evaluate(rec_dir, tmp_path, capsys):

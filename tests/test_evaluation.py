@@ -325,3 +325,72 @@ def test_figures_are_written(tmp_path) -> None:
     for p in paths:
         assert p.exists() and p.stat().st_size > 1000
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _overlap(a, b) -> bool:
+    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
+
+
+def test_figures_read_at_a_glance(tmp_path) -> None:
+    from dataclasses import replace
+
+    from PIL import Image
+
+    from pcc_estimation.recording import BendWindow
+
+    q = bending_q(frames=8, n=2)
+    drift = np.linspace(0.0, 0.2, 8)[:, None] * np.ones(2)
+    rec = make_recording(q, drift, lengths=(0.4, 0.35))
+    cal = CalibrationSpec(STRAIGHT_UNTIL, (BendWindow(0.25, 0.45, 0.0),), mocap_until=0.35)
+    rec = replace(rec, meta=replace(rec.meta, calibration=cal))
+    ests = {"perfect": make_estimates(rec, q, drift), "offset": make_estimates(rec, q + 0.05)}
+    errors = {k: ev.frame_errors(rec, e) for k, e in ests.items()}
+    windows = [
+        "calibration: straight and still",
+        "calibration: bends",
+        "calibration: motion capture",
+    ]
+    figs = {
+        "tip": ev.tip_error_figure(errors, rec=rec),
+        "drift": ev.drift_figure(rec, ests),
+        "q": ev.q_figure(rec, ests),
+        "shapes": ev.shapes_figure(rec, ests, [0.3, 0.7]),
+    }
+    panels = {"tip": (2, 1), "drift": (2, 2), "q": (2, 4), "shapes": (1, 2)}
+    for key, fig in figs.items():
+        assert fig.get_suptitle().startswith("tiny: "), key
+        assert fig.get_suptitle().endswith("of perfect, offset"), key
+        rows, cols = panels[key]
+        assert len(fig.axes) == rows * cols, key
+        (legend,) = fig.legends
+        labels = [t.get_text() for t in legend.get_texts()]
+        if key == "shapes":
+            assert labels == ["truth", "perfect", "offset"]
+        else:
+            assert labels == (["truth"] if key != "tip" else []) + windows, key
+            # one row per estimator, named; the truth is drawn over the estimate
+            for k, name in enumerate(ests):
+                assert fig.axes[k * cols].get_ylabel().startswith(name + "\n"), key
+            if key != "tip":
+                for ax in fig.axes:
+                    *_, est_line, truth_line = ax.get_lines()
+                    assert truth_line.get_color() == "k"
+                    assert truth_line.get_zorder() > est_line.get_zorder()
+                    assert est_line.get_color() != "k"
+        # the legend and the title stay off every panel
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        boxes = [legend.get_window_extent(renderer), fig._suptitle.get_window_extent(renderer)]
+        assert not _overlap(*boxes), key
+        for ax in fig.axes:
+            assert not any(_overlap(b, ax.get_window_extent(renderer)) for b in boxes), key
+    mean_after = errors["offset"]["tip_err_pct"][rec.t > STRAIGHT_UNTIL].mean()
+    assert f"mean {mean_after:.2f} %" in figs["tip"].axes[1].get_title(loc="right")
+    assert [ax.get_title() for ax in figs["drift"].axes[:2]] == [
+        "IMU 1 drift about gravity",
+        "IMU 2 drift about gravity",
+    ]
+    path = ev.plot_q(rec, ests, tmp_path / "q.png", title="bench 3")
+    with Image.open(path) as png:
+        assert png.text["Title"] == "bench 3: bending q of perfect, offset"
+        assert png.text["Description"] == "legend: " + "; ".join(["truth", *windows])
