@@ -181,11 +181,11 @@ def main(argv: list[str] | None = None) -> int:
             df.to_csv(args.out / f"{label}.{name}.csv", index=False)
         if label == FIGURE_RECORDING or len(scenarios) == 1:
             errs = {name: ev.frame_errors(rec, df) for name, df in ests.items()}
-            ev.plot_tip_error(errs, args.out / f"{label}.tip_error.png", title=label)
-            ev.plot_drift(rec, ests, args.out / f"{label}.drift.png")
+            ev.plot_tip_error(errs, args.out / f"{label}.tip_error.png", title=label, rec=rec)
+            ev.plot_drift(rec, ests, args.out / f"{label}.drift.png", title=label)
             after = rec.t[rec.t > rec.meta.calibration.straight_until]
             instants = [float(after[int(len(after) * x)]) for x in (0.15, 0.5, 0.95)]
-            ev.plot_shapes(rec, ests, instants, args.out / f"{label}.shapes.png")
+            ev.plot_shapes(rec, ests, instants, args.out / f"{label}.shapes.png", title=label)
     table = results_table(results)
     table.to_csv(args.out / "results.csv", index=False)
     text = markdown(table)

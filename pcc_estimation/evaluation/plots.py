@@ -38,11 +38,12 @@ _PALETTE = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#
 _LINESTYLES: tuple[Any, ...] = ("-", "--", "-.", ":", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 1)))
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X")
 _TRUTH_STYLE: dict[str, Any] = {"color": "k", "lw": 0.7, "zorder": 5}
-# The recording's calibration windows: (label, face color, hatch).
-_WINDOW_STYLES = {
-    "straight": ("calibration: straight and still", "0.82", None),
-    "bends": ("calibration: bends", "#56B4E9", None),
-    "mocap": ("calibration: motion capture", "none", "///"),
+# The recording's calibration windows: (label, face color, alpha, hatch). Motion capture is
+# hatched, not filled: its window overlaps the others.
+_WINDOW_STYLES: dict[str, tuple[str, str, float, str | None]] = {
+    "straight": ("calibration: straight and still", "0.82", 1.0, None),
+    "bends": ("calibration: bends", "#56B4E9", 0.3, None),
+    "mocap": ("calibration: motion capture", "none", 1.0, "///"),
 }
 _SAMPLES_PER_SEGMENT = 20  # backbone points per segment in shape figures
 
@@ -146,10 +147,8 @@ def _shade_windows(ax: Any, rec: Recording | None) -> None:
     if rec is None:
         return
     for kind, start, end in _windows(rec):
-        _, face, hatch = _WINDOW_STYLES[kind]
-        ax.axvspan(start, end, facecolor=face, hatch=hatch, edgecolor="0.55", lw=0.0, zorder=0)
-        if kind == "bends":
-            ax.patches[-1].set_alpha(0.3)
+        _, face, alpha, hatch = _WINDOW_STYLES[kind]
+        ax.axvspan(start, end, zorder=0, **_window_style(face, alpha, hatch))
 
 
 def _window_handles(rec: Recording | None) -> list[Any]:
@@ -160,12 +159,16 @@ def _window_handles(rec: Recording | None) -> list[Any]:
         return []
     handles = []
     for kind in dict.fromkeys(k for k, _, _ in _windows(rec)):
-        label, face, hatch = _WINDOW_STYLES[kind]
-        alpha = 0.3 if kind == "bends" else None
-        handles.append(
-            Patch(facecolor=face, hatch=hatch, edgecolor="0.55", lw=0.0, alpha=alpha, label=label)
-        )
+        label, face, alpha, hatch = _WINDOW_STYLES[kind]
+        handles.append(Patch(label=label, **_window_style(face, alpha, hatch)))
     return handles
+
+
+def _window_style(face: str, alpha: float, hatch: str | None) -> dict[str, Any]:
+    from matplotlib.colors import to_rgba
+
+    # alpha in the face color only: a patch's own alpha would fade its hatch as well
+    return {"facecolor": to_rgba(face, alpha), "hatch": hatch, "edgecolor": "0.55", "lw": 0.0}
 
 
 def _line_handle(label: str, **style: Any) -> Any:
