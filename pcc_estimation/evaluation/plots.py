@@ -233,8 +233,14 @@ def tip_error_figure(
 
     Parameters
     ----------
-    errors_by_estimator, title, log, rec
-        As in :func:`plot_tip_error`.
+    errors_by_estimator : mapping of str to DataFrame
+        Estimator label -> :func:`frame_errors` output (``t``, s, and ``tip_err_pct``).
+    title : str
+        Name of the recording in the title.
+    log : bool
+        Logarithmic y axis.
+    rec : Recording, optional
+        For the calibration windows and the name (see :func:`plot_tip_error`).
 
     Returns
     -------
@@ -306,8 +312,11 @@ def drift_figure(
 
     Parameters
     ----------
-    rec, estimates_by_estimator, title
-        As in :func:`plot_drift`.
+    rec : Recording
+    estimates_by_estimator : mapping of str to DataFrame
+        Estimator label -> estimates of ``rec``. (``imu{i}_drift`` in rad).
+    title : str
+        Name of the recording in the title (default: :func:`recording_name`).
 
     Returns
     -------
@@ -370,8 +379,11 @@ def q_figure(
 
     Parameters
     ----------
-    rec, estimates_by_estimator, title
-        As in :func:`plot_q`.
+    rec : Recording
+    estimates_by_estimator : mapping of str to DataFrame
+        Estimator label -> estimates of ``rec``. (``seg{i}_dx, seg{i}_dy`` in rad).
+    title : str
+        Name of the recording in the title (default: :func:`recording_name`).
 
     Returns
     -------
@@ -484,8 +496,13 @@ def shapes_figure(
 
     Parameters
     ----------
-    rec, estimates_by_estimator, times, title
-        As in :func:`plot_shapes`.
+    rec : Recording
+    estimates_by_estimator : mapping of str to DataFrame
+        Estimator label -> estimates of ``rec``.
+    times : sequence of float
+        Instants, s.
+    title : str
+        Name of the recording in the title (default: :func:`recording_name`).
 
     Returns
     -------
