@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from . import schema
 from .schema import DEFAULT_CALIBRATION_S
@@ -119,6 +118,9 @@ class LiveRig:
     board: Any = None
     #: The tendon motors, if any.
     motors: Any = None
+    #: The simulated robot's truth of each frame (:class:`~pcc_estimation.live.FrameTruth`),
+    #: recorded beside it; None on hardware.
+    truth: Any = None
 
 
 def simulated_rig(
@@ -135,6 +137,9 @@ def simulated_rig(
     report: Report = print,
 ) -> LiveRig:
     """A simulated robot behind an emulated IMU board (and emulated Dynamixel motors).
+
+    The rig carries the simulation's truth (its ``gt_`` columns), so a recording of a run on it
+    is evaluable as a simulated recording is.
 
     Parameters
     ----------
@@ -158,6 +163,7 @@ def simulated_rig(
         Receives one line per device set up.
     """
     from .drivers.emulators import EmulatedImuBoard
+    from .live import FrameTruth
     from .simulate import SCENARIOS, simulate_recording
 
     # tendon lengths come from the motor driver (with_motors), not the simulator
@@ -187,7 +193,10 @@ def simulated_rig(
         motors = _open_motors(stack, bus.port, ids, rec.robot, spool_radius, max_bend_deg)
         if report:
             report(f"emulated tendon motors {ids} on {bus.port}")
-    return LiveRig(board.port, rec.robot, sc.rate_hz, sc.straight_until, "live-sim", board, motors)
+    truth = FrameTruth.of_frames(rec.frames, board.period_us)
+    return LiveRig(
+        board.port, rec.robot, sc.rate_hz, sc.straight_until, "live-sim", board, motors, truth
+    )
 
 
 def hardware_rig(
@@ -267,6 +276,7 @@ def run_on_rig(
                 motors=rig.motors,
                 view=shape_view,
                 replace_recording=replace_recording,
+                truth=rig.truth,
             )
 
 
@@ -371,9 +381,11 @@ def control_on_devices(
     """The closed loop through the real drivers: a simulated plant behind an emulated IMU board
     and an emulated Dynamixel bus, pcc live's loop with eq. 11 acting on the motors.
 
-    ``plant`` (:class:`~pcc_estimation.plant.PlantParams`) sets drift, jump, load and noise;
-    the plant's truth and the set-points go to ``record/truth.csv``. ``report`` receives the
-    line naming the devices' ports.
+    ``plant`` (:class:`~pcc_estimation.plant.PlantParams`) sets drift, jump, load and noise.
+    The recording holds the set-points (``target_seg{i}_dx, _dy``) and, found by each frame's
+    stamp, the plant's truth (``gt_seg{i}_dx, _dy``, ``gt_imu{i}_drift``) beside the frames
+    that arrived, so ``pcc evaluate`` reads it. ``report`` receives the line naming the
+    devices' ports.
     """
     from .control import TendonMap
     from .drivers.dynamixel_bus import EmulatedDynamixelBus
@@ -381,8 +393,7 @@ def control_on_devices(
     from .drivers.imu import ImuStream
     from .drivers.motors import TendonMotors
     from .live import ShapeLoop, run_live
-    from .output import atomic_to_csv
-    from .plant import DevicePlant, truth_columns
+    from .plant import DevicePlant
 
     n = robot.n
     tendon_map = TendonMap.from_robot(robot)
@@ -426,11 +437,24 @@ def control_on_devices(
                 motors=motors,
                 control=loop,
                 replace_recording=replace_recording,
+                truth=_plant_truth(device_plant, n, board.period_us),
             )
-    run = _truth(device_plant, loop, n, calibration_s, stats)
-    truth = {schema.T: run.t} | truth_columns(run.q_target, run.q_true, run.drift)
-    atomic_to_csv(pd.DataFrame(truth), Path(record) / "truth.csv", index=False)
-    return run
+    return _truth(device_plant, loop, n, calibration_s, stats)
+
+
+def _plant_truth(device_plant, n: int, period_us: int):
+    """The plant's truth of each frame the board sends: ``gt_seg{i}_dx, _dy, gt_imu{i}_drift``
+    per segment, from :attr:`~pcc_estimation.plant.DevicePlant.truth` (one entry per frame, in
+    the order they are sent)."""
+    from .live import FrameTruth
+
+    columns = [c for i in range(1, n + 1) for c in (*schema.gt_q(i), schema.gt_drift(i))]
+
+    def values(k: int) -> np.ndarray:
+        _, q, drift = device_plant.truth[k]  # (t, (n, 2) rad, (n,) rad)
+        return np.column_stack([q, drift]).ravel()
+
+    return FrameTruth(columns, period_us, values)
 
 
 def _truth(device_plant, loop, n: int, calibration_s: float, stats) -> ControlRun:

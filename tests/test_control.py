@@ -7,7 +7,6 @@ import math
 from dataclasses import replace
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from pcc_estimation.control import (
@@ -240,9 +239,12 @@ def test_pcc_control_through_the_drivers(tmp_path, capsys, estimator, closes):
     steady = _steady(capsys.readouterr().out)
     assert (steady < 1.0) if closes else (steady > 3.0)
     rec = read_recording(rec_dir)
-    assert rec.has("tendon1_length", "tendon3_length")
-    truth = pd.read_csv(rec_dir / "truth.csv")
-    assert {"gt_seg1_dx", "gt_imu1_drift", "target_seg1_dx"} <= set(truth.columns)
+    assert rec.has("tendon1_length", "tendon3_length", "target_seg1_dx")
+    assert rec.has("gt_seg1_dx", "gt_imu1_drift") and not (rec_dir / "truth.csv").exists()
+    # the plant's truth is in frames.csv: pcc evaluate reads it
+    assert main(["evaluate", str(rec_dir), str(rec_dir / "estimates.csv")]) == 0
+    tip = float(capsys.readouterr().out.split("tip_err_pct ")[1].split()[0])
+    assert 0.0 < tip < 1.0
 
 
 def test_pcc_control_in_process_records_everything(tmp_path, capsys):
@@ -329,11 +331,11 @@ def test_pcc_control_through_the_drivers_on_a_routed_meta(tmp_path, capsys):
     60 deg in both segments takes segment 2's tendons 120 deg of travel at their radius: beyond
     a single segment's soft limit (90 deg), within the routed span's (2 x 90)."""
     from pcc_estimation.cli import main
+    from pcc_estimation.recording import read_recording
 
     rec_dir = tmp_path / "ctl"
     argv = ["control", "--sim", "--meta", _routed_meta(tmp_path), "--estimator", "open-loop"]
     argv += ["--target", "60", "0", "60", "0", "--hold", "4", "--rate", "10"]
     assert main([*argv, "--record", str(rec_dir)]) == 0
     assert _steady(capsys.readouterr().out) < 0.5
-    truth = pd.read_csv(rec_dir / "truth.csv")
-    assert {"gt_seg2_dx", "target_seg2_dx"} <= set(truth.columns)
+    assert read_recording(rec_dir).has("gt_seg2_dx", "target_seg2_dx")

@@ -441,7 +441,11 @@ def test_unplugged_mid_run(tmp_path, capsys, monkeypatch, sim):
     rc, _, err, folder = _live(tmp_path, capsys, monkeypatch, rec, b"", board=board)
     assert rc == 2 and len(err) == 1
     assert re.fullmatch(rf"pcc: error: {board.port}: IMU device disconnected \(.*\)", err[0])
-    assert len(read_recording(folder)) == 70  # everything received is kept
+    back = read_recording(folder)
+    assert len(back) == 70  # everything received is kept
+    # a board on a port is hardware: its recording claims no truth (the meta's source had it)
+    assert rec.gt_q() is not None and back.gt_q() is None
+    assert not [c for c in back.frames.columns if c.startswith(("gt_", "target_"))]
 
 
 def test_run_shorter_than_calibration_is_an_error(tmp_path, capsys, monkeypatch, sim):

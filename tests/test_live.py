@@ -22,6 +22,10 @@ def test_live_sim_equals_reprocess(tmp_path, capsys, name):
     offline = pd.read_csv(est)[live.columns]
     assert len(live) == len(offline) > 50
     np.testing.assert_allclose(live.to_numpy(), offline.to_numpy(), atol=1e-9, rtol=0)
+    # the recording carries the simulation's truth: pcc evaluate reads it
+    assert main(["evaluate", str(rec), str(rec / "estimates.csv")]) == 0
+    tip = float(capsys.readouterr().out.split("tip_err_pct ")[1].split()[0])
+    assert 0.0 < tip < 1.0
 
 
 def test_live_needs_a_source(capsys):

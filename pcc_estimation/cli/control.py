@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     _check_output(
         args,
         args.record,
-        writes=(*RECORDING_FILES, *STREAMED_FILES, "truth.csv"),
+        writes=(*RECORDING_FILES, *STREAMED_FILES),
         inputs=[args.meta] if args.meta else [],
     )
     robot = _robot_of(args)

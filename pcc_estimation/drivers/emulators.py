@@ -103,6 +103,9 @@ class EmulatedImuBoard(PtyDevice):
         # does not fuse then, so the quaternion fields read zero, as on the real board.
         self.raw = raw
         self.rate_hz = rate_hz
+        #: Board clock step between frames, us: frame k is stamped ``seq = k``,
+        #: ``t_us = k * period_us`` (both wrapping as the firmware's counters do).
+        self.period_us = int(1e6 / rate_hz) if rate_hz else 10_000
         self.faults = {f.at: f for f in faults}
         self._rng = np.random.default_rng(seed)
         self.sent: list[int] = []  # indices of frames sent intact
@@ -110,8 +113,8 @@ class EmulatedImuBoard(PtyDevice):
         self._stop = threading.Event()
 
     def frame_bytes(self, k: int) -> bytes:
-        """Frame k as the firmware encodes it (seq = k, t_us = k / rate)."""
-        dt_us = int(1e6 / self.rate_hz) if self.rate_hz else 10_000
+        """Frame k as the firmware encodes it (seq = k, t_us = k * period_us)."""
+        dt_us = self.period_us
         if self.raw is not None:
             g, a, m = (v[k] for v in self.raw)
             return encode_frame(k, k * dt_us, np.zeros_like(self.quat_wxyz[k]), None, g, a, m)

@@ -23,15 +23,18 @@ frame.
 
 Modules: :mod:`.loop` (the run: :func:`run_live`, :class:`LiveConfig`, :class:`LiveRun`),
 :mod:`.frames` (stream clock, raw-mode filters), :mod:`.stats`, :mod:`.report` (status lines and
-warnings), :mod:`.shape_loop` (closed-loop control on the estimates).
+warnings), :mod:`.shape_loop` (closed-loop control on the estimates), :mod:`.truth` (a
+simulated run's truth, recorded beside each frame).
 """
 
 from .frames import RawOrientations, StreamClock
 from .loop import LiveConfig, LiveRun, run_live
 from .shape_loop import ShapeLoop
 from .stats import LatencyStats, LiveStats
+from .truth import FrameTruth
 
 __all__ = [
+    "FrameTruth",
     "LatencyStats",
     "LiveConfig",
     "LiveRun",

@@ -37,6 +37,7 @@ from .frames import RawOrientations, StreamClock
 from .report import Reporter, status_line, warn_stderr
 from .shape_loop import ShapeLoop
 from .stats import LiveStats
+from .truth import FrameTruth
 
 __all__ = ["LiveConfig", "LiveRun", "run_live"]
 
@@ -76,7 +77,7 @@ class LiveRun:
     Parameters
     ----------
     config : LiveConfig
-    stream, estimator, motors, view, control, report, warn
+    stream, estimator, motors, view, control, truth, report, warn
         As for :func:`run_live`.
     """
 
@@ -90,10 +91,12 @@ class LiveRun:
         motors: TendonMotors | None = None,
         view: ShapeView | None = None,
         control: ShapeLoop | None = None,
+        truth: FrameTruth | None = None,
         warn: Callable[[str], None] = warn_stderr,
     ) -> None:
         self.config, self.stream, self.estimator = config, stream, estimator
         self.motors, self.view, self.control, self.warn = motors, view, control, warn
+        self.truth = truth
         self._report = report
         n = self.n = config.robot.n
         self.columns = [schema.T, *schema.imu_quat_columns(n)]
@@ -104,6 +107,10 @@ class LiveRun:
             motor_cols = [schema.tendon_length(j) for j in range(1, len(motors.ids) + 1)]
             self.columns += motor_cols
             self.tendon_of = _tendon_positions(config.robot, motor_cols)
+        if control is not None:
+            self.columns += [c for i in range(1, n + 1) for c in schema.target_q(i)]
+        if truth is not None:
+            self.columns += truth.columns
         self.columns += [HOST_T, MCU_SEQ]
         self.raw = RawOrientations(n) if config.raw else None
         self.stats = LiveStats(bad=[0] * n)
@@ -238,6 +245,11 @@ class LiveRun:
         if lengths is not None:
             for j, length in enumerate(lengths.tolist(), start=1):
                 row[schema.tendon_length(j)] = length
+        if self.control is not None:  # the set-point the loop acts on at this frame's time
+            for i, q in enumerate(self.control.target(t), start=1):
+                row |= dict(zip(schema.target_q(i), q.tolist(), strict=True))
+        if self.truth is not None:
+            row |= self.truth(f)
         return row
 
     def _calibrate(self) -> list[tuple[Frame, ImuFrame]]:
@@ -320,6 +332,7 @@ def run_live(
     control: ShapeLoop | None = None,
     warn: Callable[[str], None] = warn_stderr,
     replace_recording: bool = False,
+    truth: FrameTruth | None = None,
 ) -> LiveStats:
     """Run the live loop for ``duration`` seconds of stream time.
 
@@ -356,12 +369,16 @@ def run_live(
     view : ShapeView, optional
         Offered every estimate (never waits for it).
     control : ShapeLoop, optional
-        Closes the loop: after each live estimate, seed eq. 11 sets new tendon lengths.
+        Closes the loop: after each live estimate, seed eq. 11 sets new tendon lengths. Its
+        set-point at each frame is recorded (``target_seg{i}_dx, _dy``, rad).
     warn : callable
         Receives one line per event worth a warning: the first bad report of each IMU, each
         board restart (default: stderr, ``pcc: warning: ...``).
     replace_recording : bool
         Replace an existing recording in ``record`` (``--force``) when the recording starts.
+    truth : FrameTruth, optional
+        A simulated run's truth, recorded beside each frame (``gt_`` columns), found by the
+        frame's stamp; None on hardware, which has no truth to record.
 
     Returns
     -------
@@ -393,6 +410,7 @@ def run_live(
         motors=motors,
         view=view,
         control=control,
+        truth=truth,
         warn=warn,
     )
     return run.run()
