@@ -27,6 +27,8 @@ FORBIDDEN: dict[str, set[str]] = {
     "tables": {"estimators", "calibration", "live", "cli", "drivers", "simulate"},
     "output": {"recording", "estimators", "calibration", "live", "cli", "drivers", "simulate"},
     "signals": {"*"},
+    "source_tree": {"*"},
+    "datasets": {"recording", "calibration", "estimators", "simulate", "evaluation", "live"},
     "devices": {"cli"},
 }
 #: Only the command line imports the command line.

@@ -4,6 +4,7 @@ errors and their summaries (conventions.md, "Metrics").
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -390,11 +391,12 @@ def summarize(errors: pd.DataFrame, rec: Recording, since: float | None = None) 
     for i in range(1, rec.n + 1):
         if f"seg{i}_pos_err_m" in cols:
             out[f"seg{i}_pos_err_m"] = _mean(values([f"seg{i}_pos_err_m"]))
-    # (frame column, summary key, overall key, scale, mean of absolute values)
+    # (frame column, summary key, overall key, scale, mean of absolute values); the scales are
+    # Python floats, so every value stays one (it prints as a number, not np.float64(...))
     groups = [
         ("seg{i}_dR", "seg{i}_dR", "dR", 1.0, False),
-        ("seg{i}_q_err", "seg{i}_q_err_deg", "q_err_deg", np.degrees(1.0), False),
-        ("imu{i}_drift_err", "imu{i}_drift_err_deg", "drift_err_deg", np.degrees(1.0), True),
+        ("seg{i}_q_err", "seg{i}_q_err_deg", "q_err_deg", math.degrees(1.0), False),
+        ("imu{i}_drift_err", "imu{i}_drift_err_deg", "drift_err_deg", math.degrees(1.0), True),
     ]
     for col_fmt, key_fmt, overall, scale, absolute in groups:
         present = []
