@@ -402,7 +402,9 @@ def control_on_devices(
     with contextlib.ExitStack() as stack:
         bus = EmulatedDynamixelBus(ids, state_file=bus_state_file)
         stack.callback(bus.stop)
-        device_plant = DevicePlant(robot, bus, ids, spool_radius, rate_hz, plant)
+        device_plant = DevicePlant(
+            robot, bus, ids, spool_radius, rate_hz, plant, calibration_s=calibration_s
+        )
         # two seconds more than the run, so the board never runs dry
         frames = int((duration + 2.0) * rate_hz)
         board = EmulatedImuBoard(np.zeros((frames, n, 4)), rate_hz=rate_hz, source=device_plant)

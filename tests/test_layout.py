@@ -115,10 +115,13 @@ def _run_python(code: str, cwd: Path, *, without_editable_finder: bool = False):
 
 
 def test_a_checkout_imported_as_it_is_finds_factors_and_datasets():
+    """Found, not run: running factors would import gtsam, seconds for nothing here (the
+    README snippet's test runs the estimators)."""
     code = (
-        "import pcc_estimation.estimators, pcc_estimation.factors as f\n"
+        "import importlib.util, pcc_estimation\n"
         "from pcc_estimation import datasets\n"
-        "print(pcc_estimation.__file__, f.__file__, datasets.path('seed-dynamic-30s'), sep='\\n')\n"
+        "f = importlib.util.find_spec('pcc_estimation.factors').origin\n"
+        "print(pcc_estimation.__file__, f, datasets.path('seed-dynamic-30s'), sep='\\n')\n"
     )
     done = _run_python(code, ROOT, without_editable_finder=True)
     assert done.returncode == 0, done.stderr

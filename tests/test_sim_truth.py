@@ -126,20 +126,22 @@ def test_control_on_devices_records_the_plants_truth(tmp_path):
     q_target = np.radians([[20.0, 0.0]])
     run = control_on_devices(
         RobotSpec((SegmentSpec(0.375),)),
-        [(2.0, q_target)],
-        PlantParams(jump_deg=10.0, jump_at=2.5),
+        [(CAL, q_target)],
+        PlantParams(jump_deg=10.0, jump_at=1.5),
         make_estimator("closed-form"),
         open_loop=True,
-        duration=3.0,
+        duration=DURATION,
         record=folder,
         rate_hz=10.0,
+        calibration_s=CAL,
         report=None,
     )
     rec = read_recording(folder)
     k = rec.frames["mcu_seq"].to_numpy(int)
     np.testing.assert_array_equal(rec.gt_q(), run.q_true[k], strict=True)
     np.testing.assert_array_equal(rec.gt_drift(), run.drift[k], strict=True)
+    assert np.degrees(run.drift[k[-1], 0]) > 10.0  # the jump, after the plant's own window
     target = rec.frames[["target_seg1_dx", "target_seg1_dy"]].to_numpy()
-    np.testing.assert_array_equal(target, np.where(rec.t[:, None] >= 2.0, q_target, 0.0))
+    np.testing.assert_array_equal(target, np.where(rec.t[:, None] >= CAL, q_target, 0.0))
     est = pd.read_csv(folder / "estimates.csv")
     assert np.isfinite(ev.summarize(ev.frame_errors(rec, est), rec)["tip_err_pct"])
