@@ -29,6 +29,7 @@ import pandas as pd
 
 from pcc_estimation import evaluation as ev
 from pcc_estimation.estimators import ESTIMATORS, make_estimator
+from pcc_estimation.progress import Progress
 from pcc_estimation.recording import write_recording
 from pcc_estimation.simulate import SCENARIOS, DriftJump, Scenario, simulate_recording
 from pcc_estimation.sweep import run_tasks
@@ -170,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     names = args.estimators.split(",")
     tasks = [(label, sc, name) for label, sc in scenarios.items() for name in names]
     t0 = time.perf_counter()
-    results = run_tasks(run_one, tasks, args.scheduler, args.workers, args.serial)
+    done = Progress("compare_estimators", len(tasks), "tasks")
+    results = run_tasks(run_one, tasks, args.scheduler, args.workers, args.serial, progress=done)
     wall = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     for label, sc in scenarios.items():

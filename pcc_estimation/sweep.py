@@ -7,10 +7,12 @@ are identical whichever workers run them; they come back in task order.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from .errors import UsageError
+from .progress import Progress
 
 __all__ = ["run_tasks"]
 
@@ -21,6 +23,7 @@ def run_tasks(
     scheduler: str | None = None,
     workers: int | None = None,
     serial: bool = False,
+    progress: Progress | None = None,
 ) -> list[Any]:
     """``[fn(task) for task in tasks]``, computed on a Dask cluster.
 
@@ -38,14 +41,22 @@ def run_tasks(
         single-threaded Python, and threads would share the GIL).
     serial : bool
         Run in this process instead (debugging, or where no cluster is wanted).
+    progress : Progress, optional
+        Told of each task as it finishes (:mod:`~pcc_estimation.progress`), in any order.
 
     Returns
     -------
     list
         Results in task order.
     """
-    if serial:
-        return [fn(t) for t in tasks]
+    with progress or contextlib.nullcontext():
+        if serial:
+            return [fn(t) for t in (progress.wrap(tasks) if progress else tasks)]
+        return _on_dask(fn, tasks, scheduler, workers, progress)
+
+
+def _on_dask(fn, tasks, scheduler, workers, progress) -> list[Any]:
+    """:func:`run_tasks` on a Dask scheduler (or a local cluster started here)."""
     try:
         from distributed import Client, LocalCluster
     except ImportError as e:  # pragma: no cover - exercised only without the extra
@@ -54,7 +65,7 @@ def run_tasks(
         ) from e
     if scheduler is not None:
         with Client(scheduler) as client:
-            return client.gather(client.map(fn, list(tasks), pure=False))
+            return _gather(client, fn, tasks, progress)
     import os
 
     n = workers or max(1, os.cpu_count() or 1)
@@ -64,4 +75,15 @@ def run_tasks(
         ) as cluster,
         Client(cluster) as client,
     ):
-        return client.gather(client.map(fn, list(tasks), pure=False))
+        return _gather(client, fn, tasks, progress)
+
+
+def _gather(client, fn, tasks, progress) -> list[Any]:
+    """The results of ``fn`` on every task, in task order, counting them as they finish."""
+    futures = client.map(fn, list(tasks), pure=False)
+    if progress is not None:
+        from distributed import as_completed
+
+        for _ in as_completed(futures):
+            progress.update()
+    return client.gather(futures)

@@ -27,6 +27,7 @@ FORBIDDEN: dict[str, set[str]] = {
     "tables": {"estimators", "calibration", "live", "cli", "drivers", "simulate"},
     "output": {"recording", "estimators", "calibration", "live", "cli", "drivers", "simulate"},
     "signals": {"*"},
+    "progress": {"*"},
     "devices": {"cli"},
 }
 #: Only the command line imports the command line.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -13,6 +14,7 @@ import pandas as pd
 
 from ..argtypes import int_at_least
 from ..estimators import ESTIMATORS
+from ..progress import Progress
 from ..recording import Recording, RecordingError
 from .common import (
     DEFAULT_SCENARIO,
@@ -109,10 +111,17 @@ def run(args: argparse.Namespace) -> int:
         from ..sweep import run_tasks
 
         tasks = [(rec, n, params[n]) for _, rec in recs for n in names]
-        runs = iter(run_tasks(_compare_task, tasks, args.scheduler, args.workers))
+        done = Progress("pcc compare", len(tasks), "tasks", enabled=not args.quiet)
+        runs = iter(run_tasks(_compare_task, tasks, args.scheduler, args.workers, progress=done))
     else:
-        progress = sys.stderr.isatty() and not args.quiet
-        runs = (_compare_task((rec, n, params[n]), progress) for _, rec in recs for n in names)
+        runs = (
+            _compare_task(
+                (rec, n, params[n]),
+                Progress(f"pcc compare: {n} on {label}", len(rec), enabled=not args.quiet),
+            )
+            for label, rec in recs
+            for n in names
+        )
     rows = [row for label, rec in recs for row in _write_results(label, rec, names, runs, out)]
     table = ev.evaluation_table(rows)
     shown = [c for c in COMPARE_COLUMNS if c in table.columns]
@@ -191,17 +200,20 @@ def _tendon_notes(label: str, rec: Recording) -> None:
 
 
 def _compare_task(
-    task: tuple[Recording, str, dict[str, Any]], progress: bool = False
+    task: tuple[Recording, str, dict[str, Any]], progress: Progress | None = None
 ) -> tuple[pd.DataFrame, float]:
-    """One estimator on one recording: its estimates and run time, s (also a Dask task)."""
+    """One estimator on one recording: its estimates and run time, s (also a Dask task, which
+    reports no progress of its own)."""
     from ..calibration import calibrate
 
     rec, name, params = task
     est = _estimator(name, params, rec)
     cal = calibrate(rec)
-    t0 = time.perf_counter()
-    df = est.run(rec, cal, progress=progress)
-    return df, time.perf_counter() - t0
+    with progress or contextlib.nullcontext():
+        t0 = time.perf_counter()
+        df = est.run(rec, cal, progress=progress or False)
+        seconds = time.perf_counter() - t0
+    return df, seconds
 
 
 def _shape_instants(rec: Recording) -> list[float]:

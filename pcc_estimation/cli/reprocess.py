@@ -9,6 +9,7 @@ import time
 import pandas as pd
 
 from ..estimators import ESTIMATORS
+from ..progress import Progress
 from ..recording import Recording
 from .common import (
     _check_output,
@@ -69,10 +70,11 @@ def run(args: argparse.Namespace) -> int:
             print(line)
     _report_tendon_notes(cal)
     _report_twist_mismatch(rec, cal)
-    progress = sys.stderr.isatty() and not args.quiet
-    t0 = time.perf_counter()
-    df = est.run(rec, cal, progress=progress)
-    dt = time.perf_counter() - t0
+    label = f"pcc reprocess: {args.estimator} on {args.recording}"
+    with Progress(label, len(rec), enabled=not args.quiet) as progress:
+        t0 = time.perf_counter()
+        df = est.run(rec, cal, progress=progress)
+        dt = time.perf_counter() - t0
     atomic_to_csv(df, out, index=False)
     _report_diagnostics(df, rec)
     print(

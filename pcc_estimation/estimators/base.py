@@ -26,6 +26,7 @@ from .. import schema
 from ..calibration import Calibration, calibrate
 from ..model.pcc import chain_tip_single, forward_kinematics
 from ..model.so3 import quat_wxyz_to_matrix_single
+from ..progress import Progress, track
 from ..recording import Recording, quaternions_good_single
 from .lengths import (
     LengthState,
@@ -274,7 +275,7 @@ class Estimator(ABC):
         self,
         recording: Recording,
         calibration: Calibration | None = None,
-        progress: bool = False,
+        progress: bool | Progress = False,
     ) -> pd.DataFrame:
         """Estimate every frame of a recording (resets first), one row per input frame.
 
@@ -283,8 +284,9 @@ class Estimator(ABC):
         recording : Recording
         calibration : Calibration, optional
             Default: :func:`calibrate` on the recording's straight window.
-        progress : bool
-            Show a progress bar.
+        progress : bool or Progress
+            Report progress on stderr (:mod:`~pcc_estimation.progress`): True, under the
+            estimator's name; a ``Progress``, into it (the caller's label, start and end lines).
 
         Returns
         -------
@@ -293,10 +295,10 @@ class Estimator(ABC):
         """
         self.reset(calibrate(recording) if calibration is None else calibration)
         frames = frames_of(recording)
-        if progress:
-            from tqdm import tqdm
-
-            frames = tqdm(frames, total=len(recording), desc=self.name, unit="frame")
+        if isinstance(progress, Progress):
+            frames = progress.wrap(frames)
+        elif progress:
+            frames = track(frames, self.name, len(recording))
         return pd.DataFrame([self.step(f).row() for f in frames])
 
     def _configure(self, calibration: Calibration) -> None:

@@ -19,6 +19,7 @@ from ..model.pcc import (
     segment_translation,
 )
 from ..model.so3 import skew, wrap_angle, wrap_angle_single
+from ..progress import Progress
 from ..recording import Recording
 from .chain import ChainState, _ChainEstimator, _frame_table
 from .lengths import TendonParams
@@ -277,7 +278,10 @@ class ClosedFormEstimator(_ChainEstimator):
         return q, drift, diag, p, last
 
     def run(
-        self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
+        self,
+        recording: Recording,
+        calibration: Calibration | None = None,
+        progress: bool | Progress = False,
     ):
         """Vectorised over frames; same numbers as stepping frame by frame."""
         cal, R_W_imu, ok = self._start_batch(recording, calibration)

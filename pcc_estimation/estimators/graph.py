@@ -27,6 +27,7 @@ from .. import factors as F
 from .. import schema
 from ..calibration import Calibration, calibrate
 from ..errors import UsageError
+from ..progress import Progress
 from ..recording import Recording
 from .base import Estimate, Estimator, frames_of
 from .lengths import TendonReading
@@ -457,7 +458,10 @@ class SmootherEstimator(_FactorGraphBase):
         return new, self._estimate(t, q, drift, cov, k, tors)
 
     def run(
-        self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
+        self,
+        recording: Recording,
+        calibration: Calibration | None = None,
+        progress: bool | Progress = False,
     ) -> pd.DataFrame:
         """Fixed-lag: frame by frame as live. ``batch=True``: one smoothed solve."""
         if not self.params.batch:

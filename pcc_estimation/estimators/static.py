@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from ..calibration import Calibration
 from ..model.imu import relative_readings, remove_drift
 from ..model.pcc import segment_rotation
+from ..progress import Progress
 from ..recording import Recording
 from .chain import ChainState, _ChainEstimator, _frame_table, baseline_q
 from .closed_form import (  # the old import path of the closed form's names
@@ -71,7 +72,10 @@ class BaselineEstimator(_ChainEstimator):
         return baseline_q(M, s), 0.0, {}
 
     def run(
-        self, recording: Recording, calibration: Calibration | None = None, progress: bool = False
+        self,
+        recording: Recording,
+        calibration: Calibration | None = None,
+        progress: bool | Progress = False,
     ):
         """Vectorised over frames; same numbers as stepping frame by frame."""
         cal, R_W_imu, ok = self._start_batch(recording, calibration)
