@@ -271,6 +271,25 @@ def test_pcc_control_in_process_records_everything(tmp_path, capsys):
     assert main(["control", "--target", "30", "0", "--record", str(tmp_path / "x")]) == 2
 
 
+def test_pcc_control_duration_is_the_run_time(tmp_path, capsys):
+    """--duration as in pcc live: the whole run, the targets it leaves no time for not driven."""
+    from pcc_estimation.cli import main
+
+    rec_dir = tmp_path / "ctl"
+    argv = ["control", "--sim", "--in-process", "--target", "30", "0", "20", "0", "40", "0"]
+    argv += ["--hold", "4", "--estimator", "closed-form", "--record", str(rec_dir)]
+    assert main([*argv, "--duration", "7.5"]) == 0
+    cap = capsys.readouterr()
+    assert "ends before target 3 starts (t = 10 s): 1 target(s) not driven" in cap.err
+    lines = [line for line in cap.out.splitlines() if line.startswith("target ")]
+    assert len(lines) == 2 and "steady error none (cut short by --duration)" in lines[1]
+    assert _steady(lines[0]) < 1.0
+    t = pd.read_csv(rec_dir / "frames.csv")["t"]
+    assert t.iloc[-1] == pytest.approx(7.5)
+    assert main([*argv, "--duration", "1.5", "--force"]) == 2
+    assert "ends within the straight calibration window" in capsys.readouterr().err
+
+
 def _routed_meta(tmp_path) -> str:
     """ROUTED as a meta.json for ``pcc control --meta``."""
     path = tmp_path / "routed.json"

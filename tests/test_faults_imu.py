@@ -198,7 +198,7 @@ def _live(tmp_path, capsys, monkeypatch, rec, data, *extra, estimator="closed-fo
     monkeypatch.setattr("pcc_estimation.drivers.imu.ImuStream", Opened)
     out = tmp_path / "run"
     argv = ["live", "--imu-port", board.port, "--meta", _meta(tmp_path, rec), "--quiet"]
-    argv += ["--calibration", str(CAL), "--duration", str(DURATION), "--record", str(out)]
+    argv += ["--straight-until", str(CAL), "--duration", str(DURATION), "--record", str(out)]
     argv += ["--estimator", estimator, *extra]
     try:
         rc = main(argv)

@@ -35,8 +35,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "gains of tendons and wire encoders that declare none. --write-meta writes a copy of "
         "meta.json with the estimates, for this or other recordings of the same arm.",
     )
-    k.add_argument("recording")
-    k.add_argument("--mocap-base", action="store_true", help="R_W_0 from mc_base")
+    k.add_argument("recording", metavar="REC", help="recording folder")
+    k.add_argument(
+        "--mocap-base", action="store_true", help="take R_W_0 from mc_base in the straight window"
+    )
     add_calibration_method(k)
     k.add_argument(
         "--write-meta",
@@ -48,7 +50,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "folder to hold meta.json); never the recording's own. Use it as --meta of pcc live "
         "or for other recordings of the same arm.",
     )
-    add_common(k, estimates=False)
+    add_common(k, skipped="they are left out of the calibration", progress=False)
     add_force(k)
     k.set_defaults(func=run)
     return k

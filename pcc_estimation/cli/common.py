@@ -168,9 +168,9 @@ def add_calibration_method(sp: argparse.ArgumentParser) -> None:
         "--calibration",
         choices=CALIBRATION_METHODS,
         default="auto",
-        help="auto (default): what meta.json declares - board mountings from "
-        "calibration.mocap_until if given, else from calibration.bends if given, else as "
-        "declared; straight: the declared mountings and the straight window only; "
+        help="what the board mountings come from: auto: what meta.json declares - "
+        "calibration.mocap_until if given, else calibration.bends if given, else the mountings "
+        "as declared; straight: the declared mountings and the straight window only; "
         "bends/mocap: that estimate; self: the board twists from the recording's own motion "
         "(no bends or motion capture needed; relative to imu1's, which is held as declared)",
     )
@@ -186,16 +186,33 @@ def add_force(sp: argparse.ArgumentParser) -> None:
     )
 
 
-def add_common(sp: argparse.ArgumentParser, estimates: bool = True) -> None:
-    """``--skip-bad`` and ``--quiet`` of the verbs that read a recording (``estimates``: the
-    verb writes estimates, whose rows of skipped input are NaN)."""
-    what = "; their estimates are NaN" if estimates else ""
+def add_common(
+    sp: argparse.ArgumentParser, skipped: str = "their estimates are NaN", progress: bool = True
+) -> None:
+    """``--skip-bad`` and ``--quiet`` of the verbs that read a recording.
+
+    Parameters
+    ----------
+    sp : argparse.ArgumentParser
+    skipped : str
+        What becomes of the skipped rows in this verb's output ("" for nothing to say).
+    progress : bool
+        The verb reports progress (which ``--quiet`` silences).
+    """
+    what = f"; {skipped}" if skipped else ""
     sp.add_argument(
         "--skip-bad",
         action="store_true",
-        help=f"skip bad rows (count and report them{what}) instead of stopping at the first",
+        help=f"skip bad rows of the recording (count and report them{what}) instead of stopping "
+        "at the first",
     )
-    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+    sp.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress on stderr (a bar on a terminal, else a line every few seconds)"
+        if progress
+        else "accepted for scripts that pass it to every verb: this one reports no progress",
+    )
 
 
 def _estimator_help() -> str:

@@ -54,9 +54,18 @@ def add_parser(sub) -> argparse.ArgumentParser:
         f"recording, scenario {DEFAULT_SCENARIO!r}), print accuracy and time per frame, and "
         "write estimates, summary.csv and figures.",
     )
-    c.add_argument("recordings", nargs="*", help="recording folders (default: built-in)")
-    c.add_argument("--estimators", help=f"comma-separated subset of {','.join(est_names)}")
-    c.add_argument("--out", default="pcc-compare", help="output folder (default: %(default)s)")
+    c.add_argument(
+        "recordings",
+        nargs="*",
+        metavar="REC",
+        help=f"recording folders (default: a built-in one, simulated scenario {DEFAULT_SCENARIO})",
+    )
+    c.add_argument(
+        "--estimators",
+        metavar="NAME,...",
+        help=f"comma-separated subset of {', '.join(est_names)} (default: all)",
+    )
+    c.add_argument("--out", default="pcc-compare", metavar="DIR", help="output folder")
     c.add_argument(
         "--param",
         action="append",
@@ -67,7 +76,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     c.add_argument(
         "--workers",
         type=int_at_least(1),
-        help="run the (recording, estimator) pairs on N local Dask workers",
+        metavar="N",
+        help="run the (recording, estimator) pairs on N local Dask workers (default: here, "
+        "one after the other)",
     )
     c.add_argument("--scheduler", metavar="ADDRESS", help="... or on this Dask scheduler")
     add_common(c)

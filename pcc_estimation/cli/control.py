@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -37,12 +38,21 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "recorded.",
     )
     ct.add_argument("--sim", action="store_true", help="the simulated plant")
-    ct.add_argument("--imu-port", help="serial port of the IMU board (hardware)")
-    ct.add_argument("--baud", type=int_at_least(1), default=115200, help="IMU port baud rate")
-    ct.add_argument("--motor-port", help="serial port of the Dynamixel motors (hardware)")
+    ct.add_argument("--imu-port", metavar="PORT", help="serial port of the IMU board (hardware)")
+    ct.add_argument(
+        "--baud",
+        type=int_at_least(1, "baud"),
+        default=115200,
+        metavar="BAUD",
+        help="IMU port baud rate, baud",
+    )
+    ct.add_argument(
+        "--motor-port", metavar="PORT", help="serial port of the Dynamixel motors (hardware)"
+    )
     ct.add_argument(
         "--motor-ids",
         type=motor_ids,
+        metavar="ID,...",
         help="comma-separated motor IDs, in tendon order (hardware)",
     )
     ct.add_argument(
@@ -53,7 +63,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
         metavar="DEG",
         help="DX DY per segment for each target, deg (e.g. --target 30 0 45 0)",
     )
-    ct.add_argument("--estimator", default="smoother", choices=["open-loop", *ESTIMATORS])
+    ct.add_argument(
+        "--estimator",
+        default="smoother",
+        choices=["open-loop", *ESTIMATORS],
+        help="what q_hat comes from: an estimator (closed loop), or open-loop: f(l) of the "
+        "commanded tendon lengths",
+    )
     ct.add_argument(
         "--param",
         action="append",
@@ -63,7 +79,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     ct.add_argument(
         "--meta",
-        metavar="META.json",
+        metavar="FILE",
         help="meta.json (or its folder) giving the robot: segments, lengths and tendons as it "
         "declares them, routed ones included (motor j drives tendon{j}_length; a segment "
         "declaring none gets three at 0/120/240 deg); instead of --segments and --length",
@@ -71,18 +87,41 @@ def add_parser(sub) -> argparse.ArgumentParser:
     ct.add_argument(
         "--segments",
         type=int_at_least(1),
-        help=f"equal segments, three tendons each (default {DEFAULT_SEGMENTS})",
+        metavar="N",
+        help=f"equal segments, three tendons each (default: {DEFAULT_SEGMENTS})",
     )
     ct.add_argument(
         "--length",
         type=positive_float("m"),
-        help=f"total length, m (default {DEFAULT_LENGTH_M:g})",
+        metavar="M",
+        help=f"total length, m (default: {DEFAULT_LENGTH_M:g})",
     )
-    ct.add_argument("--hold", type=positive_float("s"), default=8.0, help="seconds per target")
-    ct.add_argument("--rate", type=positive_float("Hz"), default=20.0, help="control rate, Hz")
+    ct.add_argument(
+        "--hold", type=positive_float("s"), default=8.0, metavar="S", help="time per target, s"
+    )
+    ct.add_argument(
+        "--duration",
+        type=positive_float("s"),
+        metavar="S",
+        help="total run time, s, calibration window included: then the run stops cleanly "
+        "(motors torque off, recording closed); the last target is held to the end, targets "
+        f"starting after it are not driven (default: {DEFAULT_CALIBRATION_S:g} s of calibration "
+        "plus --hold per target)",
+    )
+    ct.add_argument(
+        "--rate",
+        type=positive_float("Hz"),
+        default=20.0,
+        metavar="HZ",
+        help="control rate, Hz",
+    )
     _add_plant_options(ct)
     ct.add_argument(
-        "--spool-radius", type=positive_float("m"), default=0.01, help="motor spool radius, m"
+        "--spool-radius",
+        type=positive_float("m"),
+        default=0.01,
+        metavar="M",
+        help="motor spool radius, m",
     )
     ct.add_argument(
         "--max-bend",
@@ -90,7 +129,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         default=DEFAULT_MAX_BEND_DEG,
         metavar="DEG",
         help="largest bend per segment, deg: targets beyond it are refused, and the tendons' "
-        "soft limits are the travel it needs from straight (default %(default)s)",
+        "soft limits are the travel it needs from straight",
     )
     ct.add_argument(
         "--in-process",
@@ -111,25 +150,50 @@ DEFAULT_SEGMENTS, DEFAULT_LENGTH_M = 1, 0.375
 def _add_plant_options(ct: argparse.ArgumentParser) -> None:
     """The simulated plant's options: drift, jump, load, noise, seed."""
     ct.add_argument(
-        "--drift-rate", type=finite_float("deg/min"), default=1.0, help="IMU drift, deg/min"
+        "--drift-rate",
+        type=finite_float("deg/min"),
+        default=1.0,
+        metavar="DEG_PER_MIN",
+        help="IMU drift, deg/min",
     )
     ct.add_argument(
-        "--jump-deg", type=finite_float("deg"), default=20.0, help="drift jump of the last IMU"
+        "--jump-deg",
+        type=finite_float("deg"),
+        default=20.0,
+        metavar="DEG",
+        help="drift jump of the last IMU, deg",
     )
-    ct.add_argument("--jump-at", type=nonneg_float("s"), default=6.0, help="time of the jump, s")
     ct.add_argument(
-        "--load", type=finite_float("deg"), default=0.0, help="bending a tip load adds, deg"
+        "--jump-at", type=nonneg_float("s"), default=6.0, metavar="S", help="time of the jump, s"
+    )
+    ct.add_argument(
+        "--load",
+        type=finite_float("deg"),
+        default=0.0,
+        metavar="DEG",
+        help="bending a tip load adds, deg",
     )
     ct.add_argument(
         "--load-from",
         type=nonneg_float("s"),
         default=DEFAULT_CALIBRATION_S,  # with the first target: the straight window stays straight
+        metavar="S",
         help="load from this time, s",
     )
     ct.add_argument(
-        "--noise", type=nonneg_float("deg"), default=0.3, help="IMU orientation noise, deg"
+        "--noise",
+        type=nonneg_float("deg"),
+        default=0.3,
+        metavar="DEG",
+        help="IMU orientation noise, deg",
     )
-    ct.add_argument("--seed", type=int_at_least(0), default=0)
+    ct.add_argument(
+        "--seed",
+        type=int_at_least(0),
+        default=0,
+        metavar="SEED",
+        help="random seed of the plant's noise and drift (integer >= 0)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -155,7 +219,7 @@ def run(args: argparse.Namespace) -> int:
     open_loop = args.estimator == "open-loop"
     name = "closed-form" if open_loop else args.estimator  # open loop still records estimates
     est = _estimator(name, _parse_kv(args.param))
-    duration = DEFAULT_CALIBRATION_S + args.hold * len(targets)
+    duration, targets = _run_time(args.duration, targets, args.hold)
     if not args.sim:
         return _on_hardware(args, robot, targets, est, open_loop, duration)
     if args.in_process:
@@ -190,9 +254,30 @@ def run(args: argparse.Namespace) -> int:
     for k, (t0, qt) in enumerate(targets):
         sel = (t > t0 + 0.75 * args.hold) & (t <= t0 + args.hold)
         target = ", ".join(f"{math.degrees(v):.1f}" for v in qt.ravel())
-        print(f"target {k + 1} ({target}) deg: steady error {np.median(err[sel]):.2f} deg")
+        steady = f"{np.median(err[sel]):.2f} deg" if sel.any() else "none (cut short by --duration)"
+        print(f"target {k + 1} ({target}) deg: steady error {steady}")
     print(f"recorded the run in {out}")
     return 0
+
+
+def _run_time(duration: float | None, targets: list, hold: float) -> tuple[float, list]:
+    """The run time, s (``--duration``, else the calibration window and ``hold`` s per target),
+    and the targets that start within it (a note on stderr for the others)."""
+    if duration is None:
+        return DEFAULT_CALIBRATION_S + hold * len(targets), targets
+    if duration <= DEFAULT_CALIBRATION_S:
+        raise CliError(
+            f"--duration {duration:g} s ends within the straight calibration window "
+            f"(t <= {DEFAULT_CALIBRATION_S:g} s): no target would be driven"
+        )
+    kept = [(t0, qt) for t0, qt in targets if t0 < duration]
+    if len(kept) < len(targets):
+        print(
+            f"pcc: note: --duration {duration:g} s ends before target {len(kept) + 1} starts "
+            f"(t = {targets[len(kept)][0]:g} s): {len(targets) - len(kept)} target(s) not driven",
+            file=sys.stderr,
+        )
+    return duration, kept
 
 
 def _targets(vals: list[float], n: int, hold: float, max_bend: float):

@@ -19,15 +19,20 @@ def add_parser(sub) -> argparse.ArgumentParser:
         description="Tip error (m, % of length), Delta R, q and drift error of an estimate CSV "
         "against the recording's gt_ columns (or motion capture).",
     )
-    e.add_argument("recording")
-    e.add_argument("estimates", help="estimate CSV from pcc reprocess")
+    e.add_argument("recording", metavar="REC", help="recording folder (with gt_ or mc_ columns)")
+    e.add_argument(
+        "estimates",
+        metavar="FILE",
+        help="estimate CSV (of pcc reprocess, pcc compare or pcc live --record)",
+    )
     e.add_argument(
         "--since",
         type=finite_float("s"),
-        help="evaluate frames with t > SINCE s (default: after the straight calibration window)",
+        metavar="S",
+        help="evaluate frames with t > S, s (default: after the straight calibration window)",
     )
     e.add_argument("--figures", metavar="DIR", help="also write figures (PNG) into DIR")
-    add_common(e)
+    add_common(e, skipped="their frames are not evaluated", progress=False)
     add_force(e)
     e.set_defaults(func=run)
     return e

@@ -25,7 +25,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "copy of the recording with mc_ columns (slerp-resampled; blank where occluded).",
     )
     im.add_argument("csv", help="Motive CSV export")
-    im.add_argument("--recording", required=True, help="IMU recording folder")
+    im.add_argument("--recording", required=True, metavar="REC", help="IMU recording folder")
     im.add_argument(
         "--map",
         action="append",
@@ -33,23 +33,32 @@ def add_parser(sub) -> argparse.ArgumentParser:
         help="project body (base, seg1, ...) = Motive rigid body name (repeatable)",
     )
     im.add_argument(
-        "--offset", type=finite_float("s"), help="Motive time at the recording's t = 0, s"
+        "--offset",
+        type=finite_float("s"),
+        metavar="S",
+        help="Motive time at the recording's t = 0, s (default: estimated from angular speeds)",
     )
-    im.add_argument("--max-offset", type=positive_float("s"), default=10.0, help="search range, s")
+    im.add_argument(
+        "--max-offset",
+        type=positive_float("s"),
+        default=10.0,
+        metavar="S",
+        help="search range of the estimated offset, +/- s",
+    )
     im.add_argument("--up", choices=["y", "z"], default="y", help="Motive's up axis")
     im.add_argument(
         "--units",
         choices=sorted(LENGTH_UNITS),
-        help="length unit of an export whose header does not say (default Meters)",
+        help="length unit of an export whose header does not say (default: Meters)",
     )
     im.add_argument(
         "--flips",
         choices=FLIP_POLICIES,
         default="repair",
-        help="what to do with samples of a rigid body in a flipped labelling (default repair)",
+        help="what to do with samples of a rigid body in a flipped labelling",
     )
-    im.add_argument("--out", required=True, help="recording folder to write")
-    add_common(im, estimates=False)
+    im.add_argument("--out", required=True, metavar="DIR", help="recording folder to write")
+    add_common(im, skipped="", progress=False)
     add_force(im)
     im.set_defaults(func=run)
     return im

@@ -48,7 +48,6 @@ def add_parser(isub) -> argparse.ArgumentParser:
     rb = isub.add_parser(
         "rosbag",
         help="ROS 1 .bag files or a ROS 2 bag (sqlite3 or mcap), no ROS installation needed",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Read IMU orientations (and optional motion capture) from a ROS bag, "
         "resample every stream onto one grid at the recording's rate over the time they share "
         "(slerp for orientations), and write a pcc-recording/1 folder. Needs the rosbags "
@@ -56,7 +55,7 @@ def add_parser(isub) -> argparse.ArgumentParser:
         epilog=EPILOG,
     )
     rb.add_argument("bag", nargs="+", help="ROS 2 bag folder (or its .db3/.mcap), or ROS 1 .bag(s)")
-    rb.add_argument("--out", help="recording folder to write")
+    rb.add_argument("--out", metavar="DIR", help="recording folder to write")
     rb.add_argument("--list", action="store_true", help="list the bag's topics and types, and exit")
     rb.add_argument(
         "--imu",
@@ -86,13 +85,17 @@ def _add_grid_options(rb: argparse.ArgumentParser) -> None:
     """The options of the recording's geometry and grid, and of the bag's faults."""
     rb.add_argument("--geometry", metavar="FILE", help="robot, rate, calibration (YAML or JSON)")
     rb.add_argument(
-        "--lengths", nargs="+", type=positive_float("m"), metavar="L", help="segment lengths, m"
+        "--lengths", nargs="+", type=positive_float("m"), metavar="M", help="segment lengths, m"
     )
     rb.add_argument(
-        "--imu-s", nargs="+", type=number(gt=0, le=1), metavar="S", help="IMU arc fractions"
+        "--imu-s",
+        nargs="+",
+        type=number(gt=0, le=1),
+        metavar="FRACTION",
+        help="IMU arc fractions in (0, 1], one per segment",
     )
     rb.add_argument(
-        "--rate", type=positive_float("Hz"), metavar="HZ", help="frame rate of the recording"
+        "--rate", type=positive_float("Hz"), metavar="HZ", help="frame rate of the recording, Hz"
     )
     rb.add_argument(
         "--straight-until",
@@ -116,7 +119,7 @@ def _add_grid_options(rb: argparse.ArgumentParser) -> None:
         default=0.5,
         metavar="S",
         help="do not interpolate across gaps between messages longer than this, s (frames there "
-        "are blank; 0: no limit; default %(default)s)",
+        "are blank; 0: no limit)",
     )
     rb.add_argument(
         "--skip-bad",

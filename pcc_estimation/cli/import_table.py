@@ -49,14 +49,13 @@ def add_parser(isub) -> argparse.ArgumentParser:
     tp = isub.add_parser(
         "table",
         help="a lab log (CSV, TSV or whitespace-separated text) by a YAML/JSON spec",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Read a lab's own log as a spec says (columns, units, quaternion order, "
         "encoder scales, the robot and its calibration windows) and write a pcc-recording/1 "
         "folder. Rows are kept as logged (no resampling).",
         epilog=EPILOG,
     )
     tp.add_argument("log", help="the log: CSV, TSV, semicolon- or whitespace-separated text")
-    tp.add_argument("--spec", required=True, metavar="SPEC", help="import spec, YAML or JSON")
+    tp.add_argument("--spec", required=True, metavar="FILE", help="import spec, YAML or JSON")
     tp.add_argument("--out", required=True, metavar="DIR", help="recording folder to write")
     tp.add_argument("--name", help="recording name (default: the spec's name, else the log's)")
     tp.add_argument(

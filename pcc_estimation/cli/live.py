@@ -6,7 +6,7 @@ import argparse
 import contextlib
 import os
 
-from ..argtypes import int_at_least, number, positive_float
+from ..argtypes import int_at_least, number, positive_float, renamed
 from ..control import DEFAULT_TENDON_RADIUS
 from ..devices import DEFAULT_MAX_BEND_DEG
 from ..estimators import ESTIMATORS
@@ -37,7 +37,6 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "simulated robot behind an emulated IMU board on a pseudo-terminal, through the real "
         "driver.",
         epilog=_estimator_help(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     lv.add_argument("--sim", action="store_true", help="simulated robot and emulated IMU board")
     lv.add_argument(
@@ -47,25 +46,54 @@ def add_parser(sub) -> argparse.ArgumentParser:
         metavar="NAME",
         help=f"simulator preset for --sim, one of {', '.join(sorted(SCENARIOS))}",
     )
-    lv.add_argument("--rate", type=positive_float("Hz"), help="frame rate for --sim, Hz")
-    lv.add_argument("--imu-port", help="serial port of the IMU board (hardware)")
-    lv.add_argument("--baud", type=int_at_least(1), default=115200, help="IMU port baud rate")
-    lv.add_argument("--meta", help="meta.json giving the robot geometry (hardware)")
     lv.add_argument(
-        "--calibration",
+        "--rate",
+        type=positive_float("Hz"),
+        metavar="HZ",
+        help="frame rate for --sim, Hz (default: the scenario's)",
+    )
+    lv.add_argument("--imu-port", metavar="PORT", help="serial port of the IMU board (hardware)")
+    lv.add_argument(
+        "--baud",
+        type=int_at_least(1, "baud"),
+        default=115200,
+        metavar="BAUD",
+        help="IMU port baud rate, baud",
+    )
+    lv.add_argument("--meta", metavar="FILE", help="meta.json giving the robot geometry (hardware)")
+    lv.add_argument(
+        "--straight-until",
         type=positive_float("s"),
         default=DEFAULT_CALIBRATION_S,
-        help="straight calibration window at the start, s (hardware)",
+        metavar="S",
+        help="end of the straight calibration window at the start (arm straight and still), s "
+        "(hardware; with --sim, the scenario's)",
+    )
+    lv.add_argument(  # the name until 0.x: one more release, then gone
+        "--calibration",
+        type=positive_float("s"),
+        dest="straight_until",
+        action=renamed("--straight-until"),
+        help=argparse.SUPPRESS,
     )
     lv.add_argument(
         "--raw", action="store_true", help="raw IMU mode (AMG): Mahony filter on the host"
     )
-    lv.add_argument("--motor-port", help="serial port of the Dynamixel tendon motors")
     lv.add_argument(
-        "--motor-ids", type=motor_ids, help="comma-separated motor IDs, in tendon order"
+        "--motor-port", metavar="PORT", help="serial port of the Dynamixel tendon motors"
     )
     lv.add_argument(
-        "--spool-radius", type=positive_float("m"), default=0.01, help="motor spool radius, m"
+        "--motor-ids",
+        type=motor_ids,
+        metavar="ID,...",
+        help="comma-separated motor IDs, in tendon order",
+    )
+    lv.add_argument(
+        "--spool-radius",
+        type=positive_float("m"),
+        default=0.01,
+        metavar="M",
+        help="motor spool radius, m",
     )
     lv.add_argument(
         "--max-bend",
@@ -74,8 +102,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         metavar="DEG",
         help="tendon soft limits: each motor's tendon within the travel a bend of DEG per segment "
         "needs from its start length (radius from meta.json's tendons, else "
-        f"{DEFAULT_TENDON_RADIUS:g} m; "
-        "default %(default)s)",
+        f"{DEFAULT_TENDON_RADIUS:g} m), deg",
     )
     lv.add_argument("--view", action="store_true", help="live 3D view of the shape (a window)")
     lv.add_argument(
@@ -86,8 +113,20 @@ def add_parser(sub) -> argparse.ArgumentParser:
         action="store_true",
         help="with --sim: record tendon lengths from emulated Dynamixel motors",
     )
-    lv.add_argument("--duration", type=positive_float("s"), default=10.0, help="seconds to run")
-    lv.add_argument("--estimator", default="closed-form", choices=list(ESTIMATORS))
+    lv.add_argument(
+        "--duration",
+        type=positive_float("s"),
+        default=10.0,
+        metavar="S",
+        help="total run time, s, calibration window included: then the run stops cleanly "
+        "(motors torque off, recording closed)",
+    )
+    lv.add_argument(
+        "--estimator",
+        default="closed-form",
+        choices=list(ESTIMATORS),
+        help="the estimator run on every frame (assumptions below)",
+    )
     lv.add_argument(
         "--param",
         action="append",
@@ -161,7 +200,7 @@ def _hardware_rig(stack: contextlib.ExitStack, args: argparse.Namespace):
         stack,
         args.imu_port,
         meta,
-        args.calibration,
+        args.straight_until,
         motor_port=args.motor_port,
         motor_ids=args.motor_ids,
         spool_radius=args.spool_radius,

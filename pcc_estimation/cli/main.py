@@ -51,7 +51,6 @@ def build_parser() -> argparse.ArgumentParser:
         description="Shape estimation for soft continuum robots from embedded IMUs "
         "(piecewise constant curvature, drift-aware).",
         epilog=_estimator_help(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--version", action="version", version=f"pcc-estimation {__version__}")
     p.add_argument("--debug", action="store_true", help="show tracebacks instead of one line")

@@ -35,11 +35,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
         description="Run one estimator over a recording and write the estimate CSV "
         "(one row per input frame, same t).",
         epilog=_estimator_help() + "\n\n" + _parameters_help(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    r.add_argument("recording", help="recording folder")
-    r.add_argument("--estimator", required=True, choices=list(ESTIMATORS))
-    r.add_argument("--out", required=True, help="estimate CSV to write")
+    r.add_argument("recording", metavar="REC", help="recording folder")
+    r.add_argument(
+        "--estimator",
+        required=True,
+        choices=list(ESTIMATORS),
+        help="the estimator (assumptions and parameters below)",
+    )
+    r.add_argument("--out", required=True, metavar="FILE", help="estimate CSV to write")
     r.add_argument(
         "--param",
         action="append",

@@ -21,7 +21,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "motion-capture recording's: its rigid bodies' tip frames become drifting IMU reports "
         "(the sensor options below apply, the motion and geometry are the recording's).",
     )
-    s.add_argument("--out", required=True, help="recording folder to write")
+    s.add_argument("--out", required=True, metavar="DIR", help="recording folder to write")
     s.add_argument(
         "--from-mocap",
         metavar="REC",

@@ -47,7 +47,7 @@ def _add_scenario(g: Group) -> None:
         choices=sorted(SCENARIOS),
         default=None,
         help=f"preset used as the base, one of {', '.join(sorted(SCENARIOS))} "
-        f"(default {DEFAULT_PRESET}); the options below override it",
+        f"(default: {DEFAULT_PRESET}); the options below override it",
     )
 
 
@@ -58,7 +58,8 @@ def _add_segments(g: Group) -> None:
         metavar="N",
         default=None,
         help="number of segments and IMUs; per-segment preset values that no longer fit are "
-        "reset to their defaults and preset jumps on missing IMUs are dropped",
+        "reset to their defaults and preset jumps on missing IMUs are dropped"
+        + _preset_default(SCENARIOS[DEFAULT_PRESET].n_segments),
     )
 
 
@@ -77,7 +78,7 @@ def _add_imu_s(g: Group) -> None:
         "--imu-s",
         type=number(gt=0, le=1),
         nargs="+",
-        metavar="S",
+        metavar="FRACTION",
         default=None,
         help="IMU arc fraction in (0, 1]: one value for all segments or one per segment",
     )
@@ -89,10 +90,10 @@ def _add_jump(g: Group) -> None:
         type=finite_float(),
         nargs=3,
         action="append",
-        metavar=("T", "IMU", "DEG"),
+        metavar=("S", "IMU", "DEG"),
         default=None,
-        help="drift jump of DEG deg on IMU (1-based) at T s; repeatable; replaces the preset's "
-        "scripted jumps",
+        help="drift jump of DEG deg on IMU (1-based) at time S, s; repeatable; replaces the "
+        "preset's scripted jumps",
     )
 
 
@@ -185,11 +186,25 @@ def _dest(cli: dict[str, Any]) -> str:
     return cli.get("dest") or cli["flag"].lstrip("-").replace("-", "_")
 
 
-def _add_setting(group: Group, spec: SettingSpec) -> None:
-    """The option of one field, from its declaration; default None (keep the preset's)."""
+def _preset_default(value: Any) -> str:
+    """`` (default: ...)`` of an override: the base preset's value (None: nothing to say)."""
+    if value is None:
+        return ""
+    if isinstance(value, (tuple, list)):
+        shown = " ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value) or "none"
+    else:
+        shown = f"{value:g}" if isinstance(value, float) else str(value)
+    return f" (default: the preset's; {DEFAULT_PRESET}: {shown})"
+
+
+def _add_setting(group: Group, spec: SettingSpec, key: str) -> None:
+    """The option of one field, from its declaration; default None (keep the preset's, which
+    its help shows for the default preset)."""
     assert spec.cli is not None
     kwargs = dict(spec.cli)
     flag = kwargs.pop("flag")
+    if "action" not in kwargs and "default" not in kwargs["help"]:
+        kwargs["help"] += _preset_default(getattr(SCENARIOS[DEFAULT_PRESET], key))
     kind = kwargs.get("type")
     if kind is None and "action" not in kwargs and "choices" not in kwargs:
         kind = spec.check
@@ -224,7 +239,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
         if key in _SPECIAL:
             _SPECIAL[key](groups[_SPECIAL_GROUP.get(key, SCENARIO_GROUP)])
         else:
-            _add_setting(groups[specs[key].group], specs[key])
+            _add_setting(groups[specs[key].group], specs[key], key)
 
 
 def _resize(base: Scenario, n: int) -> dict[str, Any]:

@@ -393,7 +393,7 @@ class Scenario(LengthSettings):
             "--calibration-bends",
             "calibration bend windows after the straight one, one per bending-plane "
             "azimuth (e.g. 0 90), declared in the meta's calibration.bends",
-            "PLANE_DEG",
+            "DEG",
             type="finite",
             nargs="*",
         ),
@@ -405,7 +405,7 @@ class Scenario(LengthSettings):
         kind="float",
         check=">",
         doc="Length of each calibration bend window, s.",
-        cli=flag("--bend-duration", "length of each bend window", "S"),
+        cli=flag("--bend-duration", "length of each bend window, s", "S"),
         group=EFFECTS_GROUP,
     )
     bend_amplitude_deg: float = setting(
@@ -435,7 +435,7 @@ class Scenario(LengthSettings):
         0,
         kind="int",
         doc="Seed of ``numpy.random.default_rng``.",
-        cli=flag("--seed", "random seed (integer >= 0)", type=int_at_least(0)),
+        cli=flag("--seed", "random seed (integer >= 0)", "SEED", type=int_at_least(0)),
     )
 
     def __post_init__(self) -> None:
