@@ -493,7 +493,7 @@ def _set_cell(rec: Path, row: int, column: str, text: str) -> None:
 def test_an_absurd_cell_is_bad_input_by_row_and_column(rec, column, tmp_path, capsys):
     _set_cell(rec, 51, column, "1e308")
     est = tmp_path / "est.csv"
-    argv = ["reprocess", rec, "--estimator", "closed-form", "--out", est]
+    argv = ["reprocess", rec, "--estimator", "closed-form", "--out", est, "--quiet"]
     rc, err, _ = _pcc(argv, capsys)
     assert rc == 2
     # an IMU report is judged whole, as the live loop judges it (recording.quaternion_faults)
