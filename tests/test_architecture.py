@@ -29,6 +29,7 @@ FORBIDDEN: dict[str, set[str]] = {
     "signals": {"*"},
     "source_tree": {"*"},
     "datasets": {"recording", "calibration", "estimators", "simulate", "evaluation", "live"},
+    "progress": {"*"},
     "devices": {"cli"},
 }
 #: Only the command line imports the command line.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -12,6 +13,7 @@ import pandas as pd
 
 from ..argtypes import int_at_least
 from ..estimators import ESTIMATORS
+from ..progress import Progress
 from ..recording import Recording, RecordingError
 from .common import (
     DEFAULT_SCENARIO,
@@ -51,9 +53,18 @@ def add_parser(sub) -> argparse.ArgumentParser:
         f"recording, scenario {DEFAULT_SCENARIO!r}), print accuracy and time per frame, and "
         "write estimates, summary.csv and figures.",
     )
-    c.add_argument("recordings", nargs="*", help="recording folders (default: built-in)")
-    c.add_argument("--estimators", help=f"comma-separated subset of {','.join(est_names)}")
-    c.add_argument("--out", default="pcc-compare", help="output folder (default: %(default)s)")
+    c.add_argument(
+        "recordings",
+        nargs="*",
+        metavar="REC",
+        help=f"recording folders (default: a built-in one, simulated scenario {DEFAULT_SCENARIO})",
+    )
+    c.add_argument(
+        "--estimators",
+        metavar="NAME,...",
+        help=f"comma-separated subset of {', '.join(est_names)} (default: all)",
+    )
+    c.add_argument("--out", default="pcc-compare", metavar="DIR", help="output folder")
     c.add_argument(
         "--param",
         action="append",
@@ -64,7 +75,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     c.add_argument(
         "--workers",
         type=int_at_least(1),
-        help="run the (recording, estimator) pairs on N local Dask workers",
+        metavar="N",
+        help="run the (recording, estimator) pairs on N local Dask workers (default: here, "
+        "one after the other)",
     )
     c.add_argument("--scheduler", metavar="ADDRESS", help="... or on this Dask scheduler")
     add_common(c)
@@ -108,10 +121,17 @@ def run(args: argparse.Namespace) -> int:
         from ..sweep import run_tasks
 
         tasks = [(rec, n, params[n]) for _, rec in recs for n in names]
-        runs = iter(run_tasks(_compare_task, tasks, args.scheduler, args.workers))
+        done = Progress("pcc compare", len(tasks), "tasks", enabled=not args.quiet)
+        runs = iter(run_tasks(_compare_task, tasks, args.scheduler, args.workers, progress=done))
     else:
-        progress = sys.stderr.isatty() and not args.quiet
-        runs = (_compare_task((rec, n, params[n]), progress) for _, rec in recs for n in names)
+        runs = (
+            _compare_task(
+                (rec, n, params[n]),
+                Progress(f"pcc compare: {n} on {label}", len(rec), enabled=not args.quiet),
+            )
+            for label, rec in recs
+            for n in names
+        )
     rows = [row for label, rec in recs for row in _write_results(label, rec, names, runs, out)]
     table = ev.evaluation_table(rows)
     shown = [c for c in COMPARE_COLUMNS if c in table.columns]
@@ -190,14 +210,17 @@ def _tendon_notes(label: str, rec: Recording) -> None:
 
 
 def _compare_task(
-    task: tuple[Recording, str, dict[str, Any]], progress: bool = False
+    task: tuple[Recording, str, dict[str, Any]], progress: Progress | None = None
 ) -> tuple[pd.DataFrame, float]:
-    """One estimator on one recording: its estimates and run time, s (also a Dask task)."""
+    """One estimator on one recording: its estimates and run time, s (also a Dask task, which
+    reports no progress of its own)."""
     from ..calibration import calibrate
 
     rec, name, params = task
     est = _estimator(name, params, rec)
     cal = calibrate(rec)
-    t0 = time.perf_counter()
-    df = est.run(rec, cal, progress=progress)
-    return df, time.perf_counter() - t0
+    with progress or contextlib.nullcontext():
+        t0 = time.perf_counter()
+        df = est.run(rec, cal, progress=progress or False)
+        seconds = time.perf_counter() - t0
+    return df, seconds

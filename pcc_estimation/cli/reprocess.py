@@ -9,6 +9,7 @@ import time
 import pandas as pd
 
 from ..estimators import ESTIMATORS
+from ..progress import Progress
 from ..recording import Recording
 from .common import (
     _check_output,
@@ -34,11 +35,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
         description="Run one estimator over a recording and write the estimate CSV "
         "(one row per input frame, same t).",
         epilog=_estimator_help() + "\n\n" + _parameters_help(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    r.add_argument("recording", help="recording folder")
-    r.add_argument("--estimator", required=True, choices=list(ESTIMATORS))
-    r.add_argument("--out", required=True, help="estimate CSV to write")
+    r.add_argument("recording", metavar="REC", help="recording folder")
+    r.add_argument(
+        "--estimator",
+        required=True,
+        choices=list(ESTIMATORS),
+        help="the estimator (assumptions and parameters below)",
+    )
+    r.add_argument("--out", required=True, metavar="FILE", help="estimate CSV to write")
     r.add_argument(
         "--param",
         action="append",
@@ -69,10 +74,11 @@ def run(args: argparse.Namespace) -> int:
             print(line)
     _report_tendon_notes(cal)
     _report_twist_mismatch(rec, cal)
-    progress = sys.stderr.isatty() and not args.quiet
-    t0 = time.perf_counter()
-    df = est.run(rec, cal, progress=progress)
-    dt = time.perf_counter() - t0
+    label = f"pcc reprocess: {args.estimator} on {args.recording}"
+    with Progress(label, len(rec), enabled=not args.quiet) as progress:
+        t0 = time.perf_counter()
+        df = est.run(rec, cal, progress=progress)
+        dt = time.perf_counter() - t0
     atomic_to_csv(df, out, index=False)
     _report_diagnostics(df, rec)
     print(
