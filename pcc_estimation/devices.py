@@ -135,6 +135,7 @@ def simulated_rig(
     max_bend_deg: float = DEFAULT_MAX_BEND_DEG,
     bus_state_file: str | None = None,
     report: Report = print,
+    straight_until: float | None = None,
 ) -> LiveRig:
     """A simulated robot behind an emulated IMU board (and emulated Dynamixel motors).
 
@@ -161,6 +162,9 @@ def simulated_rig(
         File where the emulated bus keeps every motor's torque state (for tests and scripts).
     report : callable, optional
         Receives one line per device set up.
+    straight_until : float, optional
+        End of the straight calibration window instead of the preset's, s (the simulated arm
+        stays straight and drift-free until then).
     """
     from .drivers.emulators import EmulatedImuBoard
     from .live import FrameTruth
@@ -170,6 +174,8 @@ def simulated_rig(
     sc = replace(SCENARIOS[scenario], duration=duration + 1.0, raw=raw, tendons=False)
     if rate_hz:
         sc = replace(sc, rate_hz=rate_hz)
+    if straight_until is not None:
+        sc = replace(sc, straight_until=straight_until)
     rec = simulate_recording(sc)
     signals = None
     if raw:

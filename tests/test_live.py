@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -13,9 +15,11 @@ from pcc_estimation.cli import main
 def test_live_sim_equals_reprocess(tmp_path, capsys, name):
     rec = tmp_path / "rec"
     argv = ["live", "--sim", "--duration", "3", "--estimator", name, "--record", str(rec)]
-    assert main([*argv, "--quiet"]) == 0
+    assert main([*argv, "--straight-until", "1.5", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "latency median" in out and "frames in" in out
+    # --straight-until means the same with --sim: the simulated arm's window and the meta's
+    assert json.loads((rec / "meta.json").read_text())["calibration"]["straight_until"] == 1.5
     est = tmp_path / "re.csv"
     assert main(["reprocess", str(rec), "--estimator", name, "--out", str(est), "--quiet"]) == 0
     live = pd.read_csv(rec / "estimates.csv")
@@ -31,6 +35,8 @@ def test_live_sim_equals_reprocess(tmp_path, capsys, name):
 def test_live_needs_a_source(capsys):
     assert main(["live", "--duration", "1"]) == 2
     assert "needs --sim, or --imu-port" in capsys.readouterr().err
+    assert main(["live", "--sim", "--duration", "3", "--straight-until", "3"]) == 2
+    assert "--straight-until (3 s) must end before --duration (3 s)" in capsys.readouterr().err
 
 
 def test_live_sim_raw_mode_and_motors(tmp_path, capsys):

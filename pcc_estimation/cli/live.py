@@ -64,10 +64,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     lv.add_argument(
         "--straight-until",
         type=positive_float("s"),
-        default=DEFAULT_CALIBRATION_S,
         metavar="S",
         help="end of the straight calibration window at the start (arm straight and still), s "
-        "(hardware; with --sim, the scenario's)",
+        f"(default: {DEFAULT_CALIBRATION_S:g} on hardware; with --sim, the scenario's)",
     )
     lv.add_argument(  # the name until 0.x: one more release, then gone
         "--calibration",
@@ -144,6 +143,11 @@ def run(args: argparse.Namespace) -> int:
     """Set up the rig (simulated or hardware) and run the live loop on it."""
     from .. import devices
 
+    if args.straight_until is not None and not args.straight_until < args.duration:
+        raise CliError(
+            f"--straight-until ({args.straight_until:g} s) must end before --duration "
+            f"({args.duration:g} s): the calibration window is part of the run"
+        )
     if args.record:  # before any device starts
         _check_output(
             args,
@@ -165,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
                 spool_radius=args.spool_radius,
                 max_bend_deg=args.max_bend,
                 bus_state_file=os.environ.get(SIM_BUS_STATE_ENV),
+                straight_until=args.straight_until,
             )
         else:
             rig = _hardware_rig(stack, args)
@@ -200,7 +205,7 @@ def _hardware_rig(stack: contextlib.ExitStack, args: argparse.Namespace):
         stack,
         args.imu_port,
         meta,
-        args.straight_until,
+        DEFAULT_CALIBRATION_S if args.straight_until is None else args.straight_until,
         motor_port=args.motor_port,
         motor_ids=args.motor_ids,
         spool_radius=args.spool_radius,
