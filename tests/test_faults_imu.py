@@ -450,11 +450,12 @@ def test_unplugged_mid_run(tmp_path, capsys, monkeypatch, sim):
 
 def test_run_shorter_than_calibration_is_an_error(tmp_path, capsys, monkeypatch, sim):
     rec, _ = sim
-    rc, _, err, _ = _live(
+    rc, _, err, folder = _live(
         tmp_path, capsys, monkeypatch, rec, _stream(rec.quat_wxyz)[0], "--duration", "0.5"
     )
     assert rc == 2 and len(err) == 1
-    assert "before the calibration window (t <= 1 s) was complete: no estimates" in err[0]
+    assert "--straight-until (1 s) must end before --duration (0.5 s)" in err[0]
+    assert not folder.exists()  # refused before any device or file was opened
 
 
 # ------------------------------------------------------------------------------ memory --
