@@ -16,13 +16,16 @@ import contextlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from . import schema
 from .schema import DEFAULT_CALIBRATION_S
+
+if TYPE_CHECKING:  # the viewer is imported only when a run shows one
+    from .viewer import Sink
 
 __all__ = [
     "DEFAULT_MAX_BEND_DEG",
@@ -231,13 +234,15 @@ def run_on_rig(
     raw: bool = False,
     view: bool = False,
     view_png: str | None = None,
+    view_rerun: Sink | None = None,
     report: Report = print,
     replace_recording: bool = False,
 ):
     """The live loop (:func:`~pcc_estimation.live.run_live`) on ``rig`` for ``duration`` s,
     recorded into ``record`` (an existing recording there replaced when the new one starts, if
     ``replace_recording``); with ``view`` or ``view_png`` a live 3D view (a window, or drawn
-    off-screen into that PNG file). Returns the run's statistics."""
+    off-screen into that PNG file), with ``view_rerun`` (a :class:`~pcc_estimation.viewer.Sink`)
+    the estimates streamed to rerun. Returns the run's statistics."""
     from .drivers.imu import ImuStream
     from .live import run_live
 
@@ -247,6 +252,13 @@ def run_on_rig(
             from .viewer import ShapeView
 
             shape_view = ShapeView(rig.robot.lengths, rig.robot.R_W_0, png=view_png)
+            stack.callback(shape_view.close)
+        elif view_rerun is not None:
+            from .viewer import RerunLiveView
+
+            robot = rig.robot
+            label = type(estimator).name or "live"
+            shape_view = RerunLiveView(view_rerun, robot.lengths, robot.R_W_0, rig.name, label)
             stack.callback(shape_view.close)
         with ImuStream(rig.port, baud, n_imus=rig.robot.n, stall_timeout=STALL_TIMEOUT_S) as stream:
             if raw and rig.board is None:

@@ -75,3 +75,7 @@ TOL_FLIP_REPAIR_DEG = 0.5
 TOL_SELF_TWIST_DEG = 1.0
 #: ... and the tip error after it above that after a declared calibration (bends), % of length.
 TOL_SELF_TIP_PCT = 0.1
+#: A value read back from a rerun .rrd against the estimate it was logged from: rerun stores
+#: positions as float32 (a 0.75 m arm: ~6e-8 m of rounding); scalars are float64.
+TOL_RRD_POSITION_M = 1e-6
+TOL_RRD_SCALAR = 1e-12

@@ -28,6 +28,7 @@ FORBIDDEN: dict[str, set[str]] = {
     "output": {"recording", "estimators", "calibration", "live", "cli", "drivers", "simulate"},
     "signals": {"*"},
     "devices": {"cli"},
+    "viewer": {"estimators", "simulate", "live", "cli", "drivers", "devices"},
 }
 #: Only the command line imports the command line.
 CLI_USERS = {"cli"}
@@ -90,3 +91,37 @@ def test_factors_use_only_the_model():
                 "pcc_estimation"
             ):
                 assert node.module.startswith("pcc_estimation.model"), (path, node.module)
+
+
+#: The drawing libraries, and the only modules that import them (inside the function that draws
+#: or sends, never when the module is imported: the package works without them).
+DRAWING = {
+    "matplotlib": {"evaluation/plots.py", "viewer/window.py"},
+    "rerun": {"viewer/rerun_log.py"},
+}
+
+
+def _drawing_imports(path: Path) -> list[tuple[str, bool]]:
+    """(library, at module level) for each import of a drawing library in the module."""
+    tree = ast.parse(path.read_text())
+    top = {id(n) for n in tree.body}
+    found = []
+    for node in ast.walk(tree):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names = [node.module]
+        for name in names:
+            lib = name.split(".")[0]
+            if lib in DRAWING:
+                found.append((lib, id(node) in top))
+    return found
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_drawing_libraries_only_where_drawn(path):
+    rel = path.relative_to(PACKAGE).as_posix()
+    for lib, module_level in _drawing_imports(path):
+        assert rel in DRAWING[lib], f"{rel} imports {lib}"
+        assert not module_level, f"{rel} imports {lib} when imported, not when drawing"

@@ -77,9 +77,28 @@ def add_parser(sub) -> argparse.ArgumentParser:
         f"{DEFAULT_TENDON_RADIUS:g} m; "
         "default %(default)s)",
     )
-    lv.add_argument("--view", action="store_true", help="live 3D view of the shape (a window)")
     lv.add_argument(
-        "--view-png", metavar="FILE", help="the live view drawn off-screen into FILE (headless)"
+        "--view",
+        nargs="?",
+        const="mpl",
+        choices=("mpl", "rerun"),
+        help="live 3D view of the shape: mpl (the default of a bare --view) a matplotlib "
+        "window, rerun the estimates streamed to a rerun viewer (spawned, or --view-connect, "
+        "or --view-save; needs the view extra)",
+    )
+    lv.add_argument(
+        "--view-png", metavar="FILE", help="the mpl view drawn off-screen into FILE (headless)"
+    )
+    lv.add_argument(
+        "--view-save",
+        metavar="FILE.rrd",
+        help="the rerun view written into FILE.rrd instead of a viewer (implies --view rerun)",
+    )
+    lv.add_argument(
+        "--view-connect",
+        metavar="ADDR",
+        help="the rerun view sent to a running viewer at HOST:PORT or a rerun+http:// URL "
+        "(implies --view rerun)",
     )
     lv.add_argument(
         "--sim-motors",
@@ -112,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
             writes=(*RECORDING_FILES, *STREAMED_FILES),
             inputs=[args.meta] if args.meta else [],
         )
+    rerun_sink = _rerun_sink(args)
     est = _estimator(args.estimator, _parse_kv(args.param))
     # Leaving this block in any way (end, exception, signal) closes every device it opened.
     with contextlib.ExitStack() as stack:
@@ -136,8 +156,9 @@ def run(args: argparse.Namespace) -> int:
             args.record,
             baud=args.baud,
             raw=args.raw,
-            view=args.view,
+            view=args.view == "mpl",
             view_png=args.view_png,
+            view_rerun=rerun_sink,
             report=None if args.quiet else print,
             replace_recording=args.force,
         )
@@ -145,6 +166,27 @@ def run(args: argparse.Namespace) -> int:
     if args.record:
         print(f"recording and estimates.csv in {args.record}")
     return 0
+
+
+def _rerun_sink(args: argparse.Namespace):
+    """Where ``--view rerun`` streams (None without it), checked before any device starts."""
+    from ..viewer import Sink, import_rerun
+
+    to_rerun = args.view_save or args.view_connect
+    if args.view == "mpl" and to_rerun:
+        raise CliError("--view-save and --view-connect are for --view rerun, not --view mpl")
+    if args.view_png and (args.view == "rerun" or to_rerun):
+        raise CliError("--view-png draws the mpl view; it does not go with --view rerun")
+    if args.view != "rerun" and not to_rerun:
+        return None
+    if args.view_save and args.view_connect:
+        raise CliError("--view-save and --view-connect: give one")
+    import_rerun("pcc live --view rerun")  # before any device starts
+    save = None
+    if args.view_save:
+        inputs = [args.meta] if args.meta else []
+        save = _check_output(args, args.view_save, kind="file", inputs=inputs)
+    return Sink(save=save, connect=args.view_connect)
 
 
 def _hardware_rig(stack: contextlib.ExitStack, args: argparse.Namespace):

@@ -24,6 +24,7 @@ from . import (
     live,
     reprocess,
     simulate,
+    view,
 )
 from .common import _estimator_help
 
@@ -35,6 +36,7 @@ VERBS = (
     reprocess,
     evaluate,
     compare,
+    view,
     calibrate,
     live,
     import_mocap,

@@ -42,11 +42,13 @@ from __future__ import annotations
 
 from ..model.so3 import wrap_angle
 from .metrics import (
+    Truth,
     check_estimates,
     estimate_drift,
     estimate_lengths,
     estimate_q,
     frame_errors,
+    recording_truth,
     required_columns,
     summarize,
 )
@@ -73,6 +75,8 @@ __all__ = [
     "check_estimates",
     "wrap_angle",
     "frame_errors",
+    "recording_truth",
+    "Truth",
     "summarize",
     "evaluation_table",
     "format_table",

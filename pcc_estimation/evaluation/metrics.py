@@ -145,15 +145,33 @@ def _rec_name(rec: Recording) -> str:
 # Truth
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class _Truth:
-    """Truth of one recording, NaN where unknown.
+class Truth:
+    """Truth of one recording (:func:`recording_truth`), NaN where unknown.
 
-    ``p_W_i`` (frames, n, 3) and ``R_W_i`` (frames, n, 3, 3) are the segment tips in W;
-    ``segments`` lists the 1-based segments with a truth pose; ``R_W_0`` (frames, 3, 3) and
-    ``p_W_0`` (frames, 3) place the estimated shapes.
+    Attributes
+    ----------
+    source : {"gt", "mocap"}
+        Simulated truth (``gt_`` columns) or motion capture (``mc_`` rigid bodies).
+    q : ndarray, shape (frames, n, 2), or None
+        True configuration, rad (``gt`` only).
+    drift : ndarray, shape (frames, n), or None
+        True drift angles about the world z axis, rad, where ``gt_imu{i}_drift`` is present.
+    p_W_i : ndarray, shape (frames, n, 3)
+        Segment tips in W, m.
+    R_W_i : ndarray, shape (frames, n, 3, 3)
+        Segment tip frames in W.
+    segments : tuple of int
+        The 1-based segments with a truth pose.
+    R_W_0 : ndarray, shape (frames, 3, 3)
+        Base orientation in W that places the estimated shapes.
+    p_W_0 : ndarray, shape (frames, 3)
+        Base position in W, m, that places the estimated shapes.
+    lengths : ndarray, shape (frames, n), or None
+        True segment lengths, m (``gt`` only: ``gt_seg{i}_length`` where simulated, else the
+        nominal lengths).
     """
 
-    source: str  # "gt" or "mocap"
+    source: str
     q: Array | None
     drift: Array | None
     p_W_i: Array
@@ -161,6 +179,7 @@ class _Truth:
     segments: tuple[int, ...]
     R_W_0: Array
     p_W_0: Array
+    lengths: Array | None = None
 
 
 def _quat_rows_to_matrix(quat_wxyz: Array) -> Array:
@@ -173,16 +192,27 @@ def _quat_rows_to_matrix(quat_wxyz: Array) -> Array:
     return out
 
 
-def _truth(rec: Recording) -> _Truth:
+def recording_truth(rec: Recording) -> Truth:
+    """The truth of ``rec``: ``gt_`` columns if present, else its ``mc_`` bodies (module
+    docstring of :mod:`pcc_estimation.evaluation`).
+
+    Raises
+    ------
+    RecordingError
+        If the recording has neither, or its motion capture has no tip body.
+    """
     n, frames = rec.n, len(rec)
     q = rec.gt_q()
     drift = rec.gt_drift()
     if q is not None:
         # Simulated extensible segments carry their true lengths (gt_seg{i}_length).
         gt_len = [schema.gt_length(i) for i in range(1, n + 1)]
-        lengths = rec.frames[gt_len].to_numpy(float) if rec.has(*gt_len) else rec.robot.lengths
+        if rec.has(*gt_len):
+            lengths = rec.frames[gt_len].to_numpy(float)
+        else:
+            lengths = np.broadcast_to(rec.robot.lengths, (frames, n))
         pose = forward_kinematics(q, lengths, rec.robot.R_W_0)
-        return _Truth(
+        return Truth(
             source="gt",
             q=q,
             drift=drift,
@@ -191,6 +221,7 @@ def _truth(rec: Recording) -> _Truth:
             segments=tuple(range(1, n + 1)),
             R_W_0=np.broadcast_to(rec.robot.R_W_0, (frames, 3, 3)),
             p_W_0=np.zeros((frames, 3)),
+            lengths=lengths,
         )
     p_W_i = np.full((frames, n, 3), np.nan)
     R_W_i = np.full((frames, n, 3, 3), np.nan)
@@ -224,7 +255,7 @@ def _truth(rec: Recording) -> _Truth:
         seen = np.isfinite(p_W_0).all(axis=1) & np.isfinite(R_W_0).all(axis=(1, 2))
         p_W_0 = np.where(seen[:, None], p_W_0, np.nan)
         R_W_0 = np.where(seen[:, None, None], R_W_0, np.nan)
-    return _Truth("mocap", None, drift, p_W_i, R_W_i, tuple(segments), R_W_0, p_W_0)
+    return Truth("mocap", None, drift, p_W_i, R_W_i, tuple(segments), R_W_0, p_W_0)
 
 
 def _estimate_ok(rec: Recording, est: pd.DataFrame, q: Array, lengths: Array) -> NDArray[np.bool_]:
@@ -236,7 +267,7 @@ def _estimate_ok(rec: Recording, est: pd.DataFrame, q: Array, lengths: Array) ->
 
 
 def _estimated_pose(
-    rec: Recording, est: pd.DataFrame, truth: _Truth
+    rec: Recording, est: pd.DataFrame, truth: Truth
 ) -> tuple[NDArray[np.bool_], Array, Array]:
     """Usable-frame mask (frames,) and estimated segment tips ``p_W_i`` (frames, n, 3), ``R_W_i``
     (frames, n, 3, 3) placed at the truth's base pose; NaN where unusable."""
@@ -294,7 +325,7 @@ def frame_errors(rec: Recording, est: pd.DataFrame) -> pd.DataFrame:
         If the estimates do not match the recording, or the recording has no truth.
     """
     check_estimates(est, rec)
-    truth = _truth(rec)
+    truth = recording_truth(rec)
     n = rec.n
     ok, p_hat, R_hat = _estimated_pose(rec, est, truth)
     out: dict[str, Any] = {schema.T: rec.t}

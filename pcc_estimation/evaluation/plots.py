@@ -15,7 +15,7 @@ from .. import schema
 from ..model.pcc import backbone_points
 from ..output import atomic_write
 from ..recording import Recording
-from .metrics import Array, _estimate_ok, _truth, estimate_lengths, estimate_q
+from .metrics import Array, _estimate_ok, estimate_lengths, estimate_q, recording_truth
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -229,7 +229,7 @@ def plot_shapes(
     """
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3d projection)
 
-    truth = _truth(rec)
+    truth = recording_truth(rec)
     cols = max(1, min(len(times), 4))
     rows = max(1, -(-len(times) // cols))
     fig = _new_figure((3.6 * cols, 3.8 * rows))

@@ -32,7 +32,7 @@ from ..recording import (
     quaternion_faults,
     quaternions_good_single,
 )
-from ..viewer import ShapeView
+from ..viewer import RerunLiveView, ShapeView
 from .frames import RawOrientations, StreamClock
 from .report import Reporter, status_line, warn_stderr
 from .shape_loop import ShapeLoop
@@ -88,7 +88,7 @@ class LiveRun:
         *,
         report: Callable[[str], None] | None = print,
         motors: TendonMotors | None = None,
-        view: ShapeView | None = None,
+        view: ShapeView | RerunLiveView | None = None,
         control: ShapeLoop | None = None,
         warn: Callable[[str], None] = warn_stderr,
     ) -> None:
@@ -275,7 +275,7 @@ class LiveRun:
         if self.est_file is not None:
             self._write_estimate(est)
         if self.view is not None:
-            self.view.offer(est.t, est.q, est.lengths)
+            self.view.offer(est)
         if self.control is not None and live:
             self.control.act(est)
         due = time.monotonic() - self.last_report > self.config.report_every
@@ -316,7 +316,7 @@ def run_live(
     name: str = "live",
     raw: bool = False,
     motors: TendonMotors | None = None,
-    view: ShapeView | None = None,
+    view: ShapeView | RerunLiveView | None = None,
     control: ShapeLoop | None = None,
     warn: Callable[[str], None] = warn_stderr,
     replace_recording: bool = False,
@@ -353,8 +353,8 @@ def run_live(
         Present tendon lengths are read every frame and recorded as ``tendon{j}_length``; where
         the robot's meta declares those columns as its tendons, estimators get them too (their
         zeros from the calibration window) and estimate segment lengths from them.
-    view : ShapeView, optional
-        Offered every estimate (never waits for it).
+    view : ShapeView or RerunLiveView, optional
+        Offered every estimate (never waits for a viewer).
     control : ShapeLoop, optional
         Closes the loop: after each live estimate, seed eq. 11 sets new tendon lengths.
     warn : callable

@@ -13,7 +13,8 @@ import queue
 import numpy as np
 from numpy.typing import NDArray
 
-from .model.pcc import backbone_points
+from ..model.pcc import backbone_points
+from .scene import LiveEstimate
 
 __all__ = ["ShapeView"]
 
@@ -54,7 +55,7 @@ def _run(q: mp.Queue, lengths: NDArray, R_W_0: NDArray, png: str | None) -> None
 
 
 class ShapeView:
-    """A view process; ``offer(t, q)`` hands it the newest shape without waiting."""
+    """A view process; ``offer(estimate)`` hands it the newest shape without waiting."""
 
     def __init__(self, lengths: NDArray, R_W_0: NDArray, png: str | None = None) -> None:
         ctx = mp.get_context("spawn")
@@ -65,12 +66,12 @@ class ShapeView:
         )
         self._proc.start()
 
-    def offer(self, t: float, q: NDArray, lengths: NDArray | None = None) -> None:
-        """The estimate at t (q: (n, 2), rad; segment lengths (n,), m, where estimated),
-        dropped if the view is still busy."""
-        L = None if lengths is None else np.asarray(lengths)
+    def offer(self, est: LiveEstimate) -> None:
+        """Show the estimate (its ``t``, s; ``q`` (n, 2), rad; ``lengths`` (n,), m, where
+        estimated), or drop it if the view is still busy."""
+        L = None if est.lengths is None else np.asarray(est.lengths)
         try:
-            self._q.put_nowait((t, np.asarray(q), L))
+            self._q.put_nowait((float(est.t), np.asarray(est.q), L))
         except queue.Full:
             self.skipped += 1
 
