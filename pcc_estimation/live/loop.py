@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
@@ -32,11 +32,13 @@ from ..recording import (
     quaternion_faults,
     quaternions_good_single,
 )
-from ..viewer import RerunLiveView, ShapeView
 from .frames import RawOrientations, StreamClock
 from .report import Reporter, status_line, warn_stderr
 from .shape_loop import ShapeLoop
 from .stats import LiveStats
+
+if TYPE_CHECKING:  # a viewer is imported only by a run that shows one
+    from ..viewer import RerunLiveView, ShapeView
 
 __all__ = ["LiveConfig", "LiveRun", "run_live"]
 

@@ -14,30 +14,32 @@ matplotlib and rerun are imported only when something is drawn or sent.
 
 from __future__ import annotations
 
-from .rerun_log import (
-    RERUN_INSTALL,
-    RerunLiveView,
-    Sink,
-    ViewerError,
-    grpc_url,
-    import_rerun,
-    log_scene,
-    rerun_stream,
-)
-from .scene import Scene, Track, build_scene
+from importlib import import_module
+from typing import Any
+
 from .window import ShapeView
 
-__all__ = [
-    "RERUN_INSTALL",
-    "RerunLiveView",
-    "Scene",
-    "ShapeView",
-    "Sink",
-    "Track",
-    "ViewerError",
-    "build_scene",
-    "grpc_url",
-    "import_rerun",
-    "log_scene",
-    "rerun_stream",
-]
+#: Where each name lives: imported on first use, so the live window's process (which imports
+#: this package to reach :mod:`.window`) starts without the scene's and rerun's imports.
+_LAZY = {
+    "RERUN_INSTALL": "rerun_log",
+    "RerunLiveView": "rerun_log",
+    "Sink": "rerun_log",
+    "ViewerError": "rerun_log",
+    "grpc_url": "rerun_log",
+    "import_rerun": "rerun_log",
+    "log_scene": "rerun_log",
+    "rerun_stream": "rerun_log",
+    "LiveEstimate": "scene",
+    "Scene": "scene",
+    "Track": "scene",
+    "build_scene": "scene",
+}
+
+__all__ = ["ShapeView", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(import_module(f".{_LAZY[name]}", __name__), name)

@@ -20,9 +20,11 @@ it starts (``spawn``).
 from __future__ import annotations
 
 import os
+import queue
 import re
 import shutil
 import sys
+import threading
 import uuid
 from collections.abc import Iterator, Sequence
 from contextlib import ExitStack, contextmanager
@@ -232,14 +234,22 @@ def _rows(stream: Any, rr: Any, path: str, t: NDArray, keep: NDArray[np.bool_], 
 
 
 def log_series(
-    stream: Any, path: str, t: NDArray, values: NDArray, label: str, color: Sequence[int]
+    stream: Any,
+    path: str,
+    t: NDArray,
+    values: NDArray,
+    label: str,
+    color: Sequence[int],
+    styles: bool = True,
 ) -> None:
     """One time series (rerun Scalars) at ``path``: ``values`` (frames,) at ``t`` (frames,), s;
-    non-finite values are left out (a gap)."""
+    non-finite values are left out (a gap). ``styles``: also its legend label and RGB colour
+    (static: once per entity is enough)."""
     import rerun as rr
 
     keep = np.isfinite(values) & np.isfinite(t)
-    stream.log(path, rr.SeriesLines(colors=[color], names=[label]), static=True)
+    if styles:
+        stream.log(path, rr.SeriesLines(colors=[color], names=[label]), static=True)
     _rows(stream, rr, path, t, keep, rr.Scalars.columns(scalars=values[keep]))
 
 
@@ -252,6 +262,7 @@ def log_track(
     shape: NDArray,
     tip_err_pct: NDArray | None,
     color: Sequence[int],
+    styles: bool = True,
 ) -> None:
     """One estimate's entities (module docstring), all its frames at once.
 
@@ -272,14 +283,19 @@ def log_track(
         % of the total length.
     color : sequence of int
         RGB.
+    styles : bool
+        Also send the entities' colours and labels (static; the live view sends them with its
+        first batch only).
     """
     import rerun as rr
 
     part = _path_part(name)
     keep = np.isfinite(shape).all(axis=(1, 2)) & np.isfinite(t)
     base = f"world/estimates/{part}"
-    stream.log(f"{base}/shape", rr.LineStrips3D.from_fields(colors=[color]), static=True)
-    stream.log(f"{base}/tip", rr.Points3D.from_fields(colors=[color], radii=[0.008]), static=True)
+    if styles:
+        stream.log(f"{base}/shape", rr.LineStrips3D.from_fields(colors=[color]), static=True)
+        tip_style = rr.Points3D.from_fields(colors=[color], radii=[0.008])
+        stream.log(f"{base}/tip", tip_style, static=True)
     # A list of (points, 3) arrays: rerun converts it ~20 times faster than one 3-D array.
     strips = list(shape[keep])
     rows = [1] * len(strips)
@@ -291,10 +307,12 @@ def log_track(
     for i in range(q.shape[1]):
         for k, axis in enumerate(("dx", "dy")):
             path = f"q_deg/seg{i + 1}/{axis}/{part}"
-            log_series(stream, path, t, np.degrees(q[:, i, k]), f"{name} {axis}", color)
-        log_series(stream, f"drift_deg/imu{i + 1}/{part}", t, np.degrees(drift[:, i]), name, color)
+            label = f"{name} {axis}"
+            log_series(stream, path, t, np.degrees(q[:, i, k]), label, color, styles)
+        path = f"drift_deg/imu{i + 1}/{part}"
+        log_series(stream, path, t, np.degrees(drift[:, i]), name, color, styles)
     if tip_err_pct is not None:
-        log_series(stream, f"tip_error_pct/{part}", t, tip_err_pct, name, color)
+        log_series(stream, f"tip_error_pct/{part}", t, tip_err_pct, name, color, styles)
 
 
 def _log_truth(stream: Any, rr: Any, scene: Scene) -> None:
@@ -369,9 +387,11 @@ def log_scene(stream: Any, scene: Scene) -> None:
 class RerunLiveView:
     """Live estimates streamed to rerun in small batches (the live loop's ``view``).
 
-    Each estimate is kept until ``batch_s`` of stream time has gathered, then the batch goes out
-    in columns (:func:`log_track`), so the loop pays one send per batch and no viewer can slow
-    it down (rerun sends from threads of its own). :meth:`close` sends the rest and closes.
+    Each estimate is kept until ``batch_s`` of stream time has gathered; the batch is then
+    handed to a thread of the view's own that computes its shapes and sends it in columns
+    (:func:`log_track`), so the loop never waits for a send (~6 ms for 20 frames on a loaded
+    2-core machine) nor for a viewer. :meth:`close` sends the rest, waits for the thread and
+    closes the stream.
 
     Parameters
     ----------
@@ -404,38 +424,56 @@ class RerunLiveView:
         self._stream = self._stack.enter_context(
             rerun_stream(sink, name, len(self.lengths), what="pcc live --view rerun")
         )
-        self._t: list[float] = []
-        self._q: list[NDArray] = []
-        self._drift: list[NDArray] = []
-        self._L: list[NDArray] = []
+        self._batch: list[tuple[float, NDArray, NDArray, NDArray]] = []
+        self._todo: queue.SimpleQueue = queue.SimpleQueue()
+        self._failed: BaseException | None = None
         self.sent = 0
+        self._worker = threading.Thread(target=self._work, name="rerun-view", daemon=True)
+        self._worker.start()
 
     def offer(self, est: LiveEstimate) -> None:
-        """Keep the estimate; send the batch once it spans ``batch_s``."""
-        self._t.append(float(est.t))
-        self._q.append(np.asarray(est.q, dtype=float))
-        self._drift.append(np.asarray(est.drift, dtype=float))
-        self._L.append(self.lengths if est.lengths is None else np.asarray(est.lengths, float))
-        if self._t[-1] - self._t[0] >= self.batch_s:
-            self._send()
+        """Keep the estimate; hand the batch to the sender once it spans ``batch_s``."""
+        L = self.lengths if est.lengths is None else np.asarray(est.lengths, dtype=float)
+        self._batch.append((float(est.t), np.asarray(est.q, float), np.asarray(est.drift), L))
+        if self._batch[-1][0] - self._batch[0][0] >= self.batch_s:
+            self._todo.put(self._batch)
+            self._batch = []
 
-    def _send(self) -> None:
-        if not self._t:
-            return
-        t, q = np.array(self._t), np.array(self._q)
-        lengths = np.array(self._L)
+    def _work(self) -> None:
+        while (batch := self._todo.get()) is not None:
+            if self._failed is None:
+                try:
+                    self._send(batch)
+                except Exception as e:  # kept for close(), which raises it in the loop's thread
+                    self._failed = e
+
+    def _send(self, batch: list[tuple[float, NDArray, NDArray, NDArray]]) -> None:
+        t = np.array([b[0] for b in batch])
+        q, drift, lengths = (np.array([b[k] for b in batch]) for k in (1, 2, 3))
         ok = np.isfinite(q).all(axis=(1, 2)) & np.isfinite(lengths).all(axis=1)
         q0 = np.where(ok[:, None, None], q, 0.0)
         L0 = np.where(ok[:, None], lengths, 1.0)
         pts = backbone_points(q0, L0, self.R_W_0, samples_per_segment=SAMPLES_PER_SEGMENT)
         shape = np.where(ok[:, None, None], pts, np.nan)
-        log_track(self._stream, self.label, t, q, np.array(self._drift), shape, None, _color(0))
+        first = self.sent == 0
+        log_track(self._stream, self.label, t, q, drift, shape, None, _color(0), styles=first)
         self.sent += len(t)
-        self._t, self._q, self._drift, self._L = [], [], [], []
 
     def close(self) -> None:
-        """Send what is left, flush and close the stream (a file is renamed into place)."""
+        """Send what is left, flush and close the stream (a file is renamed into place).
+
+        Raises
+        ------
+        ViewerError
+            The data did not reach the viewer (from :func:`rerun_stream`).
+        """
         try:
-            self._send()
+            if self._batch:
+                self._todo.put(self._batch)
+                self._batch = []
+            self._todo.put(None)
+            self._worker.join()
+            if self._failed is not None:
+                raise self._failed
         finally:
             self._stack.close()

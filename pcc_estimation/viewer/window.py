@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..model.pcc import backbone_points
-from .scene import LiveEstimate
+
+if TYPE_CHECKING:
+    from .scene import LiveEstimate
 
 __all__ = ["ShapeView"]
 
