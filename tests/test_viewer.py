@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import socket
 import subprocess
 import sys
+import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -183,3 +186,47 @@ def test_scene_of_motion_capture_places_estimates_at_the_base_body(estimates):
     tip_err = np.linalg.norm(track.tip - bodies[2], axis=1) / rec.robot.total_length * 100
     np.testing.assert_allclose(track.tip_err_pct, tip_err, atol=1e-9, rtol=0)
     assert schema.T in pd.read_csv(estimates["closed-form"]).columns
+
+
+def test_view_names_the_estimate_file_of_another_recording(tmp_path, capsys):
+    pytest.importorskip("rerun")
+    other = tmp_path / "other.csv"
+    rec = read_recording(ROOT / "datasets" / "seed-static-1min")
+    est = pd.DataFrame({schema.T: rec.t[:10], "seg1_dx": 0.0})
+    est.to_csv(other, index=False)
+    assert main(["view", str(DATASET), str(other), "--save", str(tmp_path / "v.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert (
+        err.startswith(f"pcc: error: {other}: missing column") and not (tmp_path / "v.rrd").exists()
+    )
+
+
+def test_view_connects_to_a_running_viewer(tmp_path, estimates):
+    """--connect through rerun's gRPC to rerun's own program, which saves what it receives."""
+    pytest.importorskip("rerun")
+    rerun_cli = pytest.importorskip("rerun_cli")
+    program = Path(rerun_cli.__file__).parent / "rerun"
+    with socket.socket() as s:  # a free port
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    received, log = tmp_path / "received.rrd", tmp_path / "rerun.log"
+    with open(log, "w") as out:
+        cmd = [str(program), "--port", str(port), "--save", str(received)]
+        viewer = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 30
+        while "Listening for gRPC" not in log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        argv = ["view", str(DATASET), str(estimates["closed-form"])]
+        assert main([*argv, "--connect", f"127.0.0.1:{port}"]) == 0
+        size, deadline = -1, time.monotonic() + 10
+        while received.stat().st_size != size and time.monotonic() < deadline:  # written out
+            size = received.stat().st_size
+            time.sleep(0.3)
+    finally:
+        viewer.terminate()
+        viewer.wait(timeout=30)
+    with warnings.catch_warnings():  # a file cut by the signal has no footer: rerun says so
+        warnings.simplefilter("ignore")
+        ent = _read_rrd(received)
+    assert len(ent["/world/estimates/closed-form/shape"]["time"]) == 601

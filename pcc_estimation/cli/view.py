@@ -78,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
     """Build the scene, send it to rerun and say where it went."""
     from ..calibration import calibrate
     from ..errors import PccError
+    from ..evaluation import check_estimates
     from ..output import recording_inputs
     from ..viewer import Sink, build_scene, import_rerun, log_scene, rerun_stream
 
@@ -90,10 +91,10 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("an estimate file is given twice")
     sink = Sink(save=save, connect=args.connect)
     rec = _load(args.recording, args.skip_bad)
-    estimates = {
-        name: _read_estimates(p)
-        for name, p in zip(_names(args.estimates), args.estimates, strict=True)
-    }
+    estimates = {}
+    for name, path in zip(_names(args.estimates), args.estimates, strict=True):
+        estimates[name] = _read_estimates(path)
+        check_estimates(estimates[name], rec, source=path)  # the message names the file
     try:
         calibration = calibrate(rec)
     except PccError as e:  # the shapes and series do not need it; the IMU frames do
