@@ -479,9 +479,9 @@ class _MemoryProbe:
         self.blocks = self.traced = 0
         self._snapshot = None
 
-    def offer(self, t, q, lengths=None) -> None:
+    def offer(self, est) -> None:
         self.k += 1
-        if t > CAL:  # not for the window's frames, estimated late all at once
+        if est.t > CAL:  # not for the window's frames, estimated late all at once
             self.tokens.release()
         start, m1, m2, stop = self.marks
         if self.k in (start, stop):

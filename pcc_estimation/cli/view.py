@@ -20,7 +20,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         description="Show a recording in rerun on its time timeline (s): each estimate's "
         "backbone by forward kinematics against the truth (simulated) or the motion-capture "
         "bodies, each IMU's measured orientation as an x-y-z triad (red, green, blue), and q, "
-        "drift (deg) and tip error (%% of length) as time series. Needs the view extra: "
+        "drift (deg) and tip error (% of length) as time series. Needs the view extra: "
         "pip install 'pcc-estimation[view]'. Without --save or --connect a viewer is "
         "spawned (a display is needed).",
     )
