@@ -77,6 +77,7 @@ nav:
       - Calibration: calibration.md
       - Tendons, wire encoders and segment lengths: tendons.md
       - Shape control: control.md
+  - Viewing runs: viewer.md
   - Data:
       - The recording format: data-format.md
       - Importing other data: importers.md
@@ -96,6 +97,7 @@ nav:
       - simulate: api/simulate.md
       - drivers: api/drivers.md
       - live: api/live.md
+      - viewer: api/viewer.md
       - importers (mocap, rosbag, tables): api/importers.md
       - control, plant and the rest: api/misc.md
 

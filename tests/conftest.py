@@ -79,3 +79,7 @@ TOL_SELF_TIP_PCT = 0.1
 #: A value sent through a ``pcc-imu-frame/1`` comes back within this many of its LSBs (half an
 #: LSB of rounding, plus float rounding of the scale).
 TOL_FRAME_LSB = 0.5 + 1e-9
+#: A value read back from a rerun .rrd against the estimate it was logged from: rerun stores
+#: positions as float32 (a 0.75 m arm: ~6e-8 m of rounding); scalars are float64.
+TOL_RRD_POSITION_M = 1e-6
+TOL_RRD_SCALAR = 1e-12
