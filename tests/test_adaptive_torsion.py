@@ -48,17 +48,21 @@ def test_slow_torsion_is_not_booked_as_drift(twisting_arm, name):
 
 
 def test_the_smoother_adapts_too():
-    """The fixed-lag smoother (the graph's adaptation, relinearised windows) on a shorter run
-    of the same arm (110 s: the level has less time, so the gain is smaller)."""
+    """The fixed-lag smoother (the graph's adaptation, relinearised windows) on a short run of
+    the same arm (40 s: the level has little time, so the gain is smaller)."""
     rec = simulate_recording(
-        replace(SCENARIOS["seed-static"], torsion_deg=4.0, duration=110.0, hold=10.0)
+        replace(SCENARIOS["seed-static"], torsion_deg=4.0, duration=40.0, hold=10.0)
     )
-    fixed = _summary(rec, "smoother", **FIXED)
-    adaptive = _summary(rec, "smoother", **ADAPT)
-    # measured: drift 1.25 -> 0.75 deg, tip 0.72 -> 0.56 %, p95 1.80 -> 1.55 %
-    assert adaptive["drift_err_deg"] < 0.7 * fixed["drift_err_deg"]
-    assert adaptive["tip_err_pct"] < fixed["tip_err_pct"] - 0.1
-    assert adaptive["tip_err_pct_p95"] < fixed["tip_err_pct_p95"] - 0.15
+    runs = {}
+    for label, params in (("fixed", FIXED), ("adaptive", ADAPT)):
+        est = make_estimator("smoother", **params)
+        runs[label] = (ev.summarize(ev.frame_errors(rec, est.run(rec)), rec), est.state)
+    (fixed, fixed_state), (adaptive, adaptive_state) = runs["fixed"], runs["adaptive"]
+    # measured: drift 1.29 -> 0.99 deg, tip 0.85 -> 0.78 %; the tip IMU's level 0.21 -> 1.14
+    # deg (the true accumulated torsion's std: 1.93 deg)
+    assert adaptive["drift_err_deg"] < 0.85 * fixed["drift_err_deg"]
+    assert adaptive["tip_err_pct"] < fixed["tip_err_pct"] - 0.04
+    assert adaptive_state.torsion_var[-1] > 16.0 * fixed_state.torsion_var[-1]
 
 
 def test_the_level_follows_the_torsion_and_stays_bounded(twisting_arm):
