@@ -150,9 +150,18 @@ def atomic_write_text(path: PathLike, text: str) -> Path:
 
 
 def atomic_to_csv(frame: Any, path: PathLike, **to_csv: Any) -> Path:
-    """``frame.to_csv(path, **to_csv)`` atomically (:func:`atomic_path`)."""
+    """``frame.to_csv(path, **to_csv)`` atomically (:func:`atomic_path`).
+
+    With ``index=False`` alone and float64/int64 columns (an estimate) the same bytes are
+    written by a faster writer than pandas' (:func:`_write_csv_rows`).
+    """
+    cols = _plain_csv_columns(frame) if to_csv == {"index": False} else None
     with atomic_path(path) as tmp:
-        frame.to_csv(tmp, **to_csv)
+        if cols is None:
+            frame.to_csv(tmp, **to_csv)
+        else:
+            with open(tmp, "wb") as fh:
+                _write_csv_rows(cols, [str(c) for c in frame.columns], fh)
     return Path(path)
 
 
@@ -161,3 +170,95 @@ def atomic_write(path: PathLike, write: Callable[[Path], object]) -> Path:
     with atomic_path(path) as tmp:
         write(tmp)
     return Path(path)
+
+
+# Estimates are written with the shortest repr of each float (what pandas writes, via numpy's
+# str): pandas spends ~0.9 us per value on it, the rows below ~0.25 us (Python's repr) or, with
+# pyarrow installed, ~0.05 us (Arrow's shortest digits, fixed up to repr's layout). Both paths
+# are byte-identical to ``DataFrame.to_csv(index=False)`` (tests/test_output.py).
+_CHUNK_ROWS = 65536
+# Python's repr is positional for 1e-4 <= |x| < 1e16, Arrow's for at least 1e-6 <= |x| < 1e10:
+# in the overlap both print the same digits the same way, but for repr's ".0" of whole numbers.
+_ARROW_LO, _ARROW_HI = 1e-4, 1e10
+
+
+def _plain_csv_columns(frame: Any) -> list[Any] | None:
+    """The frame's columns as numpy arrays when :func:`_write_csv_rows` can write them exactly
+    as pandas would (float64 or int64 columns, names needing no quoting, two columns or more);
+    else None."""
+    import numpy as np
+
+    if frame.shape[1] < 2 or len(frame) == 0:  # one column: pandas quotes an empty field
+        return None
+    if frame.columns.has_duplicates:
+        return None
+    names = [str(c) for c in frame.columns]
+    if any(not n or any(ch in n for ch in ",\"\r\n'") or n != n.strip() for n in names):
+        return None
+    cols = []
+    for _, col in frame.items():
+        if col.dtype not in (np.float64, np.int64):
+            return None
+        cols.append(col.to_numpy())
+    return cols
+
+
+def _repr_strings(a: Any) -> list[str]:
+    """One column's cells as pandas writes them: repr of each float ('' for NaN), str of ints."""
+    import numpy as np
+
+    if a.dtype.kind == "i":
+        return list(map(str, a.tolist()))
+    out = list(map(float.__repr__, a.tolist()))
+    for k in np.flatnonzero(np.isnan(a)).tolist():
+        out[k] = ""
+    return out
+
+
+def _arrow_strings(a: Any) -> Any:
+    """:func:`_repr_strings` as an Arrow string array, from Arrow's cast where it prints what
+    repr prints (see ``_ARROW_LO``) and repr elsewhere."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    s = pc.cast(pa.array(a), pa.string())
+    if a.dtype.kind == "i":
+        return s
+    mag = np.abs(a)
+    with np.errstate(invalid="ignore"):
+        arrow_ok = ((mag >= _ARROW_LO) & (mag < _ARROW_HI)) | (a == 0.0)
+        whole = arrow_ok & (a == np.trunc(a))
+    if whole.any():
+        s = pc.if_else(pa.array(whole), pc.binary_join_element_wise(s, ".0", ""), s)
+    odd = ~arrow_ok
+    if odd.any():
+        s = pc.replace_with_mask(s, pa.array(odd), pa.array(_repr_strings(a[odd]), pa.string()))
+    return s
+
+
+def _write_csv_rows(cols: list[Any], names: list[str], fh: Any, arrow: bool = True) -> None:
+    """Write the header and the rows of ``cols`` to the binary file ``fh``, in chunks (with
+    pyarrow where ``arrow`` and it is installed)."""
+    pc = None
+    if arrow:
+        try:
+            import pyarrow.compute as pc
+        except ImportError:  # not a dependency: the pure-Python rows are exact too
+            pc = None
+    fh.write((",".join(names) + "\n").encode())
+    n = len(cols[0])
+    for k in range(0, n, _CHUNK_ROWS):
+        part = [c[k : k + _CHUNK_ROWS] for c in cols]
+        if pc is not None:
+            rows = pc.binary_join_element_wise(*map(_arrow_strings, part), ",")
+            rows = pc.binary_join_element_wise(rows, "\n", "")
+            offsets, data = rows.buffers()[1:3]
+            first, last = memoryview(offsets).cast("i")[rows.offset :: len(rows)]
+            fh.write(memoryview(data)[first:last])
+        else:
+            fh.write(
+                (
+                    "\n".join(map(",".join, zip(*map(_repr_strings, part), strict=True))) + "\n"
+                ).encode()
+            )
