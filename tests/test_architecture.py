@@ -128,3 +128,45 @@ def test_drawing_libraries_only_where_drawn(path):
     for lib, module_level in _drawing_imports(path):
         assert rel in DRAWING[lib], f"{rel} imports {lib}"
         assert not module_level, f"{rel} imports {lib} when imported, not when drawing"
+
+
+#: Heavy libraries that naming the estimators, any --help and a closed-form reprocess must not
+#: load (each costs 0.3-1 s of every command's start): gtsam and the factors on it, filterpy
+#: (which pulls in scipy.stats), the drawing libraries, Dask.
+HEAVY = (
+    "gtsam",
+    "pcc_estimation.factors",
+    "filterpy",
+    "scipy.stats",
+    "matplotlib",
+    "rerun",
+    "dask",
+)
+
+_PROBE = """
+import contextlib, io, sys
+from pcc_estimation import datasets
+from pcc_estimation.cli.main import build_parser, main
+parser = build_parser()
+with contextlib.redirect_stdout(io.StringIO()):
+    parser.format_help()
+    for verb in parser._subparsers._group_actions[0].choices.values():
+        verb.format_help()
+    assert main(["reprocess", str(datasets.path("seed-static-1min")), "--estimator",
+                 "closed-form", "--out", sys.argv[1], "--quiet"]) == 0
+print(" ".join(m for m in sys.argv[2:] if m in sys.modules))
+"""
+
+
+def test_help_and_a_closed_form_reprocess_load_no_heavy_library(tmp_path):
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE, str(tmp_path / "e.csv"), *HEAVY],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tmp_path,
+    )
+    assert out.stdout.split() == [], f"loaded: {out.stdout.strip()}"

@@ -32,13 +32,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 from scipy.linalg import block_diag
-from scipy.stats import chi2
 
 from .. import schema
 from ..calibration import Calibration
@@ -48,6 +46,9 @@ from .base import Estimate, Estimator
 from .lengths import TendonReading
 from .noise import ImuModelParams, adapt_torsion_var
 from .params import param
+
+if TYPE_CHECKING:
+    from filterpy.kalman import ExtendedKalmanFilter
 
 __all__ = ["EKFParams", "EKFEstimator"]
 
@@ -123,6 +124,11 @@ class EKFEstimator(Estimator):
         return [schema.imu_diagnostic(i, k) for k in keys for i in range(1, n + 1)]
 
     def _configure(self, calibration: Calibration) -> None:
+        # Here, not at the top: filterpy pulls in scipy.stats (~1 s), which no other estimator
+        # and no --help needs.
+        from filterpy.kalman import ExtendedKalmanFilter
+        from scipy.stats import chi2
+
         p = self.params
         n = calibration.n
         sig = p.orientation_sigma(calibration)

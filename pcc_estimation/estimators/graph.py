@@ -16,23 +16,32 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
-import gtsam
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from .. import factors as F
 from .. import schema
 from ..calibration import Calibration, calibrate
 from ..errors import UsageError
 from ..progress import Progress
 from ..recording import Recording
+from ._lazy import LazyModule
 from .base import Estimate, Estimator, frames_of
 from .lengths import TendonReading
 from .noise import ImuModelParams, adapt_torsion_var
 from .params import param
+
+if TYPE_CHECKING:
+    import gtsam
+
+    from .. import factors as F
+else:
+    # gtsam (and the factors on it) load on first use: naming and describing this estimator,
+    # as every --help does, costs nothing.
+    gtsam = LazyModule("gtsam")
+    F = LazyModule("pcc_estimation.factors")
 
 __all__ = ["GraphParams", "GraphEstimator", "SmootherParams", "SmootherEstimator"]
 
