@@ -217,3 +217,34 @@ def test_reference_dead_band_is_optional(rng):
     step_plain = np.abs(np.diff(plain["imu1_drift"])).mean()
     step_band = np.abs(np.diff(band["imu1_drift"])).mean()
     assert step_band < step_plain  # the dead band steadies the drift on noise
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [{}, {"torsion_deg": 0.0}, {"switch_margin_deg": 0.0}, {"resume_observability": 0.05}],
+)
+def test_closed_form_root_selection_loop_is_choose_root(changes):
+    """The batch's root selection (one written-out loop) gives the same floats, bit for bit, as
+    _choose_root frame after frame: roots near each other (ambiguous), winding round, the
+    observability crossing both gates and NaN, from a branch not yet chosen."""
+    from pcc_estimation.estimators.closed_form import _select_roots
+    from pcc_estimation.estimators.static import ClosedFormParams, _choose_root
+
+    p = replace(ClosedFormParams(), **changes)
+    rng = np.random.default_rng(1717)
+    F = 4000
+    walk = np.cumsum(rng.normal(0.0, 0.05, F))
+    gap = np.abs(rng.normal(0.0, 0.3, F)) * (rng.random(F) < 0.5) + rng.uniform(0, 0.05, F)
+    r1, r2 = walk + gap, walk - gap + 2 * np.pi * rng.integers(-1, 2, F)
+    obs = np.clip(0.065 + 0.05 * np.sin(np.arange(F) / 37.0) + rng.normal(0, 0.01, F), 0, 1)
+    obs[rng.random(F) < 0.01] = np.nan
+    for start in [(0.0, 0.0, 0.0), (0.3, -1.0, 1.0)]:
+        theta, held, branch, last_b, last_h = _select_roots(r1, r2, obs, *start, p)
+        prev, b, h = start
+        want = []
+        for a, c, o in zip(r1.tolist(), r2.tolist(), obs.tolist(), strict=True):
+            prev, b, h = _choose_root(a, c, o, prev, b, h, p)
+            want.append((prev, h, b))
+        assert np.array_equal(np.column_stack([theta, held, branch]), np.array(want))
+        assert (last_b, last_h) == (b, h)
+        assert 0 < held.sum() < F and (branch == -1).any() and (branch == 1).any()

@@ -116,17 +116,36 @@ def _select_roots(
     """:func:`_choose_root` frame after frame (the choice depends on the frame before).
 
     Returns the drift per frame (in (-pi, pi]), the 0/1 held flag, the branch per frame, and the
-    last branch and held flag. Pure-Python scalar loop.
+    last branch and held flag. The same operations as :func:`_choose_root`, in the same order
+    (so the same floats, tested), written out in one loop: its constants hoisted and no call per
+    frame (about 0.5 us a frame instead of 0.9 us calling it, measured on 180,000 frames).
     """
-    out = np.empty(len(r1))
-    held_out = np.zeros(len(r1))
-    branch_out = np.zeros(len(r1))
-    for k, (a, b, o) in enumerate(zip(r1.tolist(), r2.tolist(), obs.tolist(), strict=True)):
-        prev, branch, held = _choose_root(a, b, o, prev, branch, held, p)
-        out[k] = prev
-        held_out[k] = held
-        branch_out[k] = branch
-    return out, held_out, branch_out, branch, held
+    pi, two_pi = math.pi, 2.0 * math.pi  # so3._TWO_PI, the wrap of wrap_angle_single
+    lim_held, lim_free = p.resume_observability, p.min_observability
+    margin = math.radians(p.switch_margin_deg)
+    torsion = math.radians(p.torsion_deg)
+    theta_out: list[float] = []
+    held_out: list[float] = []
+    branch_out: list[float] = []
+    for a, b, o in zip(r1.tolist(), r2.tolist(), obs.tolist(), strict=True):
+        if not o >= (lim_held if held else lim_free):  # also catches NaN
+            held = 1.0
+        else:
+            held = 0.0
+            da = pi - (pi - (a - prev)) % two_pi
+            db = pi - (pi - (b - prev)) % two_pi
+            if branch == 0.0:
+                branch = 1.0 if abs(da) <= abs(db) else -1.0
+            same, other = (da, db) if branch > 0 else (db, da)
+            if abs(other) + margin < abs(same):
+                branch, same = -branch, other
+            band = torsion / o
+            if abs(same) > band:
+                prev = pi - (pi - (prev + (same - band if same > 0 else same + band))) % two_pi
+        theta_out.append(prev)
+        held_out.append(held)
+        branch_out.append(branch)
+    return np.array(theta_out), np.array(held_out), np.array(branch_out), branch, held
 
 
 def _choose_root(
