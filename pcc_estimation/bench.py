@@ -6,6 +6,8 @@ Timings are wall-clock on whatever machine runs them; the README quotes one run.
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -127,7 +129,55 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
                 "note": "",
             }
         )
+        rows += _whole_process_rows(path, label, repeats=1 if quick else 3)
     return pd.DataFrame(rows)
+
+
+# The floor of a reprocess: a process that only reads frames.csv and writes the estimate (the
+# same table, by the same writer), with the imports that takes (pandas, the writer).
+_FLOOR = """
+import sys, pandas as pd
+from pcc_estimation.output import atomic_to_csv
+pd.read_csv(sys.argv[1])
+atomic_to_csv(pd.read_csv(sys.argv[2]).copy(), sys.argv[3], index=False)
+"""
+
+
+def _whole_process_rows(path: str, label: str, repeats: int) -> list[dict[str, object]]:
+    """``pcc reprocess --estimator closed-form`` of the recording at ``path`` as a user runs it
+    (a new process: imports, read, calibration, estimate, write), and the floor of the same
+    reading and writing alone (``_FLOOR``, the estimate read first outside the timing), each
+    the fastest of ``repeats`` runs, s."""
+    out = os.path.join(os.path.dirname(path), "estimate.csv")
+    copy = os.path.join(os.path.dirname(path), "floor.csv")
+    cmd = [sys.executable, "-m", "pcc_estimation.cli", "reprocess", str(path)]
+    cmd += ["--estimator", "closed-form", "--out", out, "--quiet", "--force"]
+    floor = [sys.executable, "-c", _FLOOR, os.path.join(path, "frames.csv"), out, copy]
+
+    def fastest(argv: list[str]) -> float:
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    whole = fastest(cmd)
+    base = fastest(floor)
+    return [
+        {
+            "measurement": f"pcc reprocess --estimator closed-form, whole process, {label}",
+            "value": whole,
+            "unit": "s",
+            "note": f"fastest of {repeats}",
+        },
+        {
+            "measurement": "  floor: read frames.csv + write the estimate, whole process",
+            "value": base,
+            "unit": "s",
+            "note": f"fastest of {repeats}; reprocess / floor = {whole / base:.2f}",
+        },
+    ]
 
 
 def _graph_rows(quick: bool) -> list[dict[str, object]]:
