@@ -5,7 +5,9 @@ Timings are wall-clock on whatever machine runs them; the README quotes one run.
 
 from __future__ import annotations
 
+import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -134,48 +136,60 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
 
 
 # The floor of a reprocess: a process that only reads frames.csv and writes the estimate (the
-# same table, by the same writer), with the imports that takes (pandas, the writer).
+# same table, by the same writer, from a .npy that loads in milliseconds), with the imports that
+# takes (pandas, the writer).
 _FLOOR = """
-import sys, pandas as pd
+import json, sys, numpy as np, pandas as pd
 from pcc_estimation.output import atomic_to_csv
 pd.read_csv(sys.argv[1])
-atomic_to_csv(pd.read_csv(sys.argv[2]).copy(), sys.argv[3], index=False)
+est = pd.DataFrame(np.load(sys.argv[2]), columns=json.loads(sys.argv[3]))
+atomic_to_csv(est, sys.argv[4], index=False)
 """
 
 
 def _whole_process_rows(path: str, label: str, repeats: int) -> list[dict[str, object]]:
     """``pcc reprocess --estimator closed-form`` of the recording at ``path`` as a user runs it
     (a new process: imports, read, calibration, estimate, write), and the floor of the same
-    reading and writing alone (``_FLOOR``, the estimate read first outside the timing), each
-    the fastest of ``repeats`` runs, s."""
+    reading and writing alone (``_FLOOR``), each the fastest of ``repeats`` runs, s."""
     out = os.path.join(os.path.dirname(path), "estimate.csv")
     copy = os.path.join(os.path.dirname(path), "floor.csv")
     cmd = [sys.executable, "-m", "pcc_estimation.cli", "reprocess", str(path)]
     cmd += ["--estimator", "closed-form", "--out", out, "--quiet", "--force"]
-    floor = [sys.executable, "-c", _FLOOR, os.path.join(path, "frames.csv"), out, copy]
 
-    def fastest(argv: list[str]) -> float:
-        times = []
+    def fastest(argv: list[str]) -> tuple[float, float]:
+        """Wall-clock and CPU (user + system) time of the fastest run, s."""
+        runs = []
         for _ in range(repeats):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
             subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            times.append(time.perf_counter() - t0)
-        return min(times)
+            wall = time.perf_counter() - t0
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+            runs.append((wall, cpu))
+        return min(runs)
 
-    whole = fastest(cmd)
-    base = fastest(floor)
+    frames = os.path.join(path, "frames.csv")
+    whole, whole_cpu = fastest(cmd)
+    estimate = pd.read_csv(out)
+    table = os.path.join(os.path.dirname(path), "estimate.npy")
+    np.save(table, estimate.to_numpy())
+    names = json.dumps(list(estimate.columns))
+    base, base_cpu = fastest([sys.executable, "-c", _FLOOR, frames, table, names, copy])
+    # CPU time too: on a shared machine the wall clock also counts the other processes' turns.
     return [
         {
             "measurement": f"pcc reprocess --estimator closed-form, whole process, {label}",
             "value": whole,
             "unit": "s",
-            "note": f"fastest of {repeats}",
+            "note": f"fastest of {repeats}, CPU {whole_cpu:.2f} s",
         },
         {
             "measurement": "  floor: read frames.csv + write the estimate, whole process",
             "value": base,
             "unit": "s",
-            "note": f"fastest of {repeats}; reprocess / floor = {whole / base:.2f}",
+            "note": f"CPU {base_cpu:.2f} s; reprocess / floor = {whole / base:.2f} "
+            f"(CPU {whole_cpu / base_cpu:.2f})",
         },
     ]
 
