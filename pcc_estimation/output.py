@@ -190,7 +190,7 @@ def _plain_csv_columns(frame: Any) -> list[Any] | None:
 
     if frame.shape[1] < 2 or len(frame) == 0:  # one column: pandas quotes an empty field
         return None
-    if frame.columns.has_duplicates:
+    if frame.columns.nlevels != 1 or frame.columns.has_duplicates:  # one header line
         return None
     names = [str(c) for c in frame.columns]
     if any(not n or any(ch in n for ch in ",\"\r\n'") or n != n.strip() for n in names):

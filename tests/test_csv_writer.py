@@ -69,6 +69,7 @@ def test_atomic_to_csv_writes_an_estimate_as_pandas_does(tmp_path):
         pd.DataFrame({"a": [True], "b": [2.0]}),
         pd.DataFrame({"a": np.array([1.5], np.float32), "b": [2.0]}),
         pd.DataFrame({"a": [], "b": []}),
+        pd.DataFrame([[1.0, 2.0]], columns=pd.MultiIndex.from_tuples([("a", "x"), ("a", "y")])),
     ],
 )
 def test_other_frames_go_to_pandas(frame, tmp_path):
