@@ -173,9 +173,10 @@ def atomic_write(path: PathLike, write: Callable[[Path], object]) -> Path:
 
 
 # Estimates are written with the shortest repr of each float (what pandas writes, via numpy's
-# str): pandas spends ~0.9 us per value on it, the rows below ~0.25 us (Python's repr) or, with
-# pyarrow installed, ~0.05 us (Arrow's shortest digits, fixed up to repr's layout). Both paths
-# are byte-identical to ``DataFrame.to_csv(index=False)`` (tests/test_output.py).
+# str). Measured on a 2.5 h estimate (4.1 million cells, one loaded machine): pandas 6.3 s, the
+# rows below 2.7 s with Python's repr, 0.8 s with pyarrow installed (Arrow's shortest digits,
+# fixed up to repr's layout). Both paths are byte-identical to ``DataFrame.to_csv(index=False)``
+# (tests/test_csv_writer.py); chunks keep the memory bounded and Arrow's offsets 32-bit.
 _CHUNK_ROWS = 65536
 # Python's repr is positional for 1e-4 <= |x| < 1e16, Arrow's for at least 1e-6 <= |x| < 1e10:
 # in the overlap both print the same digits the same way, but for repr's ".0" of whole numbers.
