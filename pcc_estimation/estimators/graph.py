@@ -40,8 +40,8 @@ if TYPE_CHECKING:
 else:
     # gtsam (and the factors on it) load on first use: naming and describing this estimator,
     # as every --help does, costs nothing.
-    gtsam = LazyModule("gtsam")
-    F = LazyModule("pcc_estimation.factors")
+    gtsam = LazyModule("gtsam", globals(), "gtsam")
+    F = LazyModule("pcc_estimation.factors", globals(), "F")
 
 __all__ = ["GraphParams", "GraphEstimator", "SmootherParams", "SmootherEstimator"]
 
