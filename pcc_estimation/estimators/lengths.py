@@ -252,11 +252,19 @@ def batch_lengths(
     else:
         valid = np.isfinite(Y)
         seen = np.zeros_like(out, dtype=bool)
-        patterns, inverse = np.unique(valid, axis=0, return_inverse=True)
+        if valid.shape[1] < 63:
+            # Each frame's pattern of readings as one integer (the first group the highest bit:
+            # the order of np.unique(valid, axis=0)): 0.005 s to group 180,000 frames, not 0.28.
+            bits = 1 << np.arange(valid.shape[1] - 1, -1, -1, dtype=np.int64)
+            codes, inverse = np.unique(valid.astype(np.int64) @ bits, return_inverse=True)
+            patterns = (codes[:, None] & bits) != 0
+        else:
+            patterns, inverse = np.unique(valid, axis=0, return_inverse=True)
+            inverse = inverse.reshape(-1)
         for p_i, pattern in enumerate(patterns):
             if not pattern.any():
                 continue
-            rows = np.flatnonzero(inverse.reshape(-1) == p_i)
+            rows = np.flatnonzero(inverse == p_i)
             S, covered = tc.length_solver(pattern)
             y0 = np.where(pattern, Y[rows], 0.0)
             out[rows] = nominal + (y0 - tc.H @ nominal) @ S.T
