@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import gtsam
 import numpy as np
 import pandas as pd
 import pytest
@@ -12,7 +13,8 @@ from scipy.stats import chi2
 
 from pcc_estimation import evaluation as ev
 from pcc_estimation.estimators import frames_of, make_estimator
-from pcc_estimation.simulate import SCENARIOS, DriftJump, simulate_recording
+from pcc_estimation.estimators.graph import joint_covariances
+from pcc_estimation.simulate import SCENARIOS, DriftJump, resize_scenario, simulate_recording
 
 from .synth import make_recording
 
@@ -161,3 +163,26 @@ def test_smoother_accuracy(acceptance):
     if label == "horizontal":  # where a per-frame exact solution breaks down
         assert res["smoother"]["tip_err_pct"] < 0.5 * res["exact"]["tip_err_pct"]
         assert res["closed-form"]["tip_err_pct"] < 1.0  # the dead band holds it
+
+
+@pytest.mark.parametrize("name", GRAPH)
+def test_joint_covariances_equal_per_key(name):
+    """The *_std columns come from one joint marginal per frame: the same blocks as
+    ``marginalCovariance`` key by key (4 segments, so the frame has 16 keys)."""
+    sc = replace(SCENARIOS["seed-dynamic"], duration=4.0, rate_hz=20.0)
+    rec = simulate_recording(resize_scenario(sc, 4))
+    est = make_estimator(name)
+    df = est.run(rec)
+    assert np.isfinite(df["seg1_dx_std"]).any()
+    state = est._state
+    keys = est._frame_keys(state.k)
+    if name == "smoother":
+        source = state.smoother.getISAM2()
+    else:
+        prior = gtsam.NonlinearFactorGraph()
+        for f in state.prior:
+            prior.add(f)
+        source = gtsam.Marginals(prior.linearize(state.values), state.values)
+    joint = joint_covariances(source, keys)
+    for key in keys:
+        np.testing.assert_allclose(joint[key], source.marginalCovariance(key), rtol=1e-10)

@@ -359,8 +359,7 @@ class GraphEstimator(_FactorGraphBase):
             for j in range(remaining.size())
             if remaining.at(j) is not None
         )
-        marg = gtsam.Marginals(remaining, lin_point)
-        cov = {key: marg.marginalCovariance(key) for key in new_keys}
+        cov = joint_covariances(gtsam.Marginals(remaining, lin_point), new_keys)
         q, drift = self._read(result, k)
         tors = self._read_torsion(result, k)
         level, ms = self._adapted(state, dt, tors, cov, k)
@@ -368,6 +367,32 @@ class GraphEstimator(_FactorGraphBase):
             k, t, lin_point, prior, q, drift, torsion=tors, torsion_var=level, torsion_ms=ms
         )
         return new, self._estimate(t, q, drift, cov, k, tors)
+
+
+def joint_covariances(source: gtsam.Marginals | gtsam.ISAM2, keys: list[int]) -> dict[int, Array]:
+    """Marginal covariance of each of one frame's variables, from their joint marginal.
+
+    One ``jointMarginalCovariance`` over the frame's keys instead of ``marginalCovariance`` per
+    key: each per-key call recomputes the Bayes tree's shortcut to the root, so with 4 n keys per
+    frame that part grew with the square of the segments (measured with 8 segments: 24-32 calls,
+    4-34 ms per smoother update, against 0.4 ms for the joint one). The diagonal blocks are the
+    same to rounding (1e-13 relative).
+
+    Parameters
+    ----------
+    source : gtsam.Marginals or gtsam.ISAM2
+        Where the marginals come from (``Marginals`` of a small graph; the smoother's ISAM2).
+    keys : list of int
+        The frame's variables.
+
+    Returns
+    -------
+    dict
+        key -> covariance block ((2, 2) for q and v, rad^2 and (rad/s)^2; (1, 1) for drift and
+        torsion, rad^2).
+    """
+    joint = source.jointMarginalCovariance(keys)
+    return {key: joint.at(key, key) for key in keys}
 
 
 def _is_drift(key: int) -> bool:
@@ -439,7 +464,7 @@ class SmootherEstimator(_FactorGraphBase):
                 break
         cov = None
         if self.params.std:
-            cov = {key: smoother.marginalCovariance(key) for key in self._frame_keys(k)}
+            cov = joint_covariances(smoother.getISAM2(), self._frame_keys(k))
         tors = self._read_torsion(est, k)
         level, ms = self._adapted(state, dt, tors, cov, k)
         new = GraphState(

@@ -105,7 +105,12 @@ from __future__ import annotations
 from ..model.tendons import DEFAULT_TENDON_ANGLES_DEG as TENDON_ANGLES_DEG
 from .from_mocap import FromMocap, imus_from_mocap
 from .motion import table_one_poses
-from .options import add_scenario_arguments, from_mocap_settings, scenario_from_args
+from .options import (
+    add_scenario_arguments,
+    from_mocap_settings,
+    resize_scenario,
+    scenario_from_args,
+)
 from .presets import SCENARIOS
 from .readings import encoder_truth
 from .scenario import DEFAULT_TOTAL_LENGTH, MOTIONS, DriftJump, Scenario, ScenarioError
@@ -120,6 +125,7 @@ from .simulation import simulate, simulate_recording, write_simulation
 from .straight_window import StraightWindow, StraightWindowError
 
 __all__ = [
+    "resize_scenario",
     "ScenarioError",
     "MOTIONS",
     "GRAVITY",

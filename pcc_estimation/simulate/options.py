@@ -28,7 +28,12 @@ from .scenario import (
     setting_specs,
 )
 
-__all__ = ["add_scenario_arguments", "from_mocap_settings", "scenario_from_args"]
+__all__ = [
+    "add_scenario_arguments",
+    "from_mocap_settings",
+    "resize_scenario",
+    "scenario_from_args",
+]
 
 # A setting's range as an argparse type, by its declared check.
 _TYPES: dict[str, Callable[[str], Callable[[str], float]]] = {
@@ -256,6 +261,25 @@ def _resize(base: Scenario, n: int) -> dict[str, Any]:
     if base.board_twist_deg is not None:
         changes["board_twist_deg"] = None
     return changes
+
+
+def resize_scenario(base: Scenario, n: int) -> Scenario:
+    """``base`` fitted to ``n`` segments as ``pcc simulate --segments n`` fits it.
+
+    Parameters
+    ----------
+    base : Scenario
+        A preset (or any scenario).
+    n : int
+        Segments and IMUs.
+
+    Returns
+    -------
+    Scenario
+        Per-segment values that no longer fit reset, jumps on missing IMUs dropped, the total
+        length split equally; ``base`` itself when it already has ``n`` segments.
+    """
+    return base if n == base.n_segments else replace(base, **_resize(base, n))
 
 
 def _jumps(given: list[list[float]]) -> tuple[DriftJump, ...]:
