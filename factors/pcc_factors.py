@@ -15,15 +15,21 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from pcc_estimation.model.imu import B_BEND  # noqa: F401 (old import path)
+from pcc_estimation.model.imu import B_BEND
 from pcc_estimation.model.imu import imu_residual_single as imu_residual
+from pcc_estimation.model.so3 import SERIES_BELOW
 from pcc_estimation.model.so3 import exp_so3_single as rodrigues  # noqa: F401 (old import path)
-from pcc_estimation.model.so3 import left_jacobian_inverse_single as left_jacobian_inverse
+from pcc_estimation.model.so3 import left_jacobian_inverse_single as left_jacobian_inverse  # noqa: F401
 from pcc_estimation.model.so3 import log_so3_single as so3_log  # noqa: F401 (old import path)
 from pcc_estimation.model.so3 import right_jacobian_single as right_jacobian  # noqa: F401
-from pcc_estimation.model.so3 import rot_z_single as rot_z
+from pcc_estimation.model.so3 import rot_z_single as rot_z  # noqa: F401 (old import path)
 
 Array = NDArray[np.float64]
+
+_I3 = np.eye(3)
+_SERIES_BELOW_SQ = SERIES_BELOW * SERIES_BELOW
+# As the model's log: within this of pi the axis comes from the symmetric part.
+_LOG_NEAR_PI = math.pi - 1e-2
 
 # Segments per frame the key layout leaves room for.
 _MAX_SEGMENTS = 1000
@@ -125,12 +131,53 @@ def imu_orientation_factor(
     return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), fn)
 
 
+def _coefficients(x2: Array) -> tuple[Array, Array, Array, Array]:
+    """Per angle, from ``x^2`` (m,): ``sinc x``, ``(1 - cos x) / x^2``, ``(x - sin x) / x^3`` and
+    the ``J_l^{-1}`` coefficient ``1 / x^2 - (1 + cos x) / (2 x sin x)``, each (m,); the same
+    series below ``|x| = 1e-2`` as :func:`pcc_estimation.model.so3.coefficients_single`."""
+    small = x2 < _SERIES_BELOW_SQ
+    x = np.sqrt(np.where(small, 1.0, x2))  # 1 where the series applies: no 0/0 below
+    sn, c = np.sin(x), np.cos(x)
+    omc = 2.0 * np.sin(0.5 * x) ** 2  # 1 - cos x without cancellation
+    x4 = x2 * x2
+    sinc = np.where(small, 1.0 - x2 / 6.0 + x4 / 120.0, sn / x)
+    cosc = np.where(small, 0.5 - x2 / 24.0 + x4 / 720.0, omc / np.where(small, 1.0, x2))
+    jr = np.where(small, 1.0 / 6.0 - x2 / 120.0 + x4 / 5040.0, (x - sn) / (x * x * x))
+    jl = np.where(
+        small,
+        1.0 / 12.0 + x2 / 720.0 + x4 / 30240.0,
+        1.0 / (x * x) - (1.0 + c) / (2.0 * x * np.where(small, 1.0, sn)),
+    )
+    return sinc, cosc, jr, jl
+
+
+def _skew(w: Array) -> Array:
+    """``[w]x`` of each row of ``w`` (m, 3) -> (m, 3, 3)."""
+    K = np.zeros(w.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    return K
+
+
+def _log(R: Array) -> Array:
+    """SO(3) logarithm of each of ``R`` (m, 3, 3) -> (m, 3), rad; within 0.01 rad of pi (where
+    the antisymmetric part vanishes) the single-rotation form's axis from the symmetric part."""
+    v = 0.5 * np.stack(
+        [R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1
+    )
+    t = np.arctan2(np.sqrt(np.einsum("ij,ij->i", v, v)), 0.5 * (np.trace(R, axis1=1, axis2=2) - 1))
+    w = v / _coefficients(t * t)[0][:, None]
+    for i in np.flatnonzero(t > _LOG_NEAR_PI):
+        w[i] = so3_log(R[i])
+    return w
+
+
 def frame_orientation_error(
-    R_measured: tuple[Array, ...],
+    R_measured: Array | tuple[Array, ...],
     R_W_0: Array,
-    imu_s: tuple[float, ...],
-    R_mount: tuple[Array, ...],
-    torsion_axes: tuple[Array, ...] | None,
+    imu_s: Array | tuple[float, ...],
+    R_mount: Array | tuple[Array, ...],
+    torsion_axes: Array | tuple[Array, ...] | None,
     this: gtsam.CustomFactor,
     values: gtsam.Values,
     H: list[Array] | None,
@@ -140,11 +187,33 @@ def frame_orientation_error(
 
     The same model and residuals as :func:`imu_orientation_error` for IMU 1..n, in one
     callback: every Python callback a smoother makes copies its window (see the module
-    docstring), so one per frame instead of one per IMU halves (for 2 segments) that cost.
-    With torsion, IMU i's model gains the twist ``Exp(tau_i e_z)`` between ``R(s_i q_i)`` and
-    its mounting, i.e. ``Exp(tau_i a_i)`` on the right with ``a_i = R_mount_i^T e_z`` (the
-    backbone tangent in the IMU frame, bound in ``torsion_axes``); then
-    ``d e / d tau_i = -J_l^{-1}(e) a_i``.
+    docstring), so one per frame instead of one per IMU. With torsion, IMU i's model gains the
+    twist ``Exp(tau_i e_z)`` between ``R(s_i q_i)`` and its mounting, i.e. ``Exp(tau_i a_i)`` on
+    the right with ``a_i = R_mount_i^T e_z`` (the backbone tangent in the IMU frame, bound in
+    ``torsion_axes``); then ``d e / d tau_i = -J_l^{-1}(e) a_i``.
+
+    Vectorised over the IMUs, and linear in n where IMU by IMU it is quadratic: the chain's
+    rotations ``R(q_j)`` and right Jacobians are computed once for all IMUs, and with the prefix
+    products ``C_i = R(q_1) ... R(q_{i-1})`` the block of IMU i on segment j < i factors as
+    ``(-J_l^{-1}(e_i) T_i^T C_i^T) (C_{j+1} J_r(q_j) B)``, ``T_i = R(s_i q_i) R_mount_i``: an
+    (n, n) grid of 3x3 by 3x2 products in one ``einsum``. Equal to the IMU-by-IMU form to
+    rounding (the chain products are associated differently).
+
+    Parameters
+    ----------
+    R_measured : ndarray, shape (n, 3, 3), or tuple of n (3, 3)
+        Calibrated drifting readings.
+    R_W_0 : ndarray, shape (3, 3)
+        Base orientation.
+    imu_s : ndarray, shape (n,), or tuple of float
+        Arc fractions.
+    R_mount : ndarray, shape (n, 3, 3), or tuple of n (3, 3)
+        Board mountings.
+    torsion_axes : ndarray, shape (n, 3), tuple of n (3,), or None
+        ``a_i``; None without torsion variables.
+    this, values, H
+        gtsam's CustomFactor callback arguments; ``H`` (when not None) receives one Jacobian per
+        key: (3 n, 2) for each ``q_j``, (3 n, 1) for each ``theta_i`` and ``tau_i``.
 
     Returns
     -------
@@ -152,30 +221,74 @@ def frame_orientation_error(
         rad; rows ``3 i : 3 i + 3`` belong to IMU i+1.
     """
     keys = this.keys()
-    n = len(R_measured)
-    qs = [values.atVector(keys[j]) for j in range(n)]
-    want = H is not None
-    J = [np.zeros((3 * n, 2)) for _ in range(n)] + [np.zeros((3 * n, 1)) for _ in range(n)]
+    R_meas = np.asarray(R_measured, dtype=float)
+    s = np.asarray(imu_s, dtype=float)
+    mount = np.asarray(R_mount, dtype=float)
+    n = len(s)
+    q = np.array([values.atVector(keys[j]) for j in range(n)])
+    theta = np.array([values.atDouble(keys[n + i]) for i in range(n)])
     if torsion_axes is not None:
-        J += [np.zeros((3 * n, 1)) for _ in range(n)]
-    out = np.empty(3 * n)
-    for i in range(n):
-        theta = values.atDouble(keys[n + i])
-        mount = R_mount[i]
-        if torsion_axes is not None:
-            mount = rot_z(values.atDouble(keys[2 * n + i])) @ mount
-        e, blocks = imu_residual(R_measured[i], R_W_0, imu_s[i], mount, qs[: i + 1], theta, want)
-        out[3 * i : 3 * i + 3] = e
-        if want:
-            for j in range(i + 1):
-                J[j][3 * i : 3 * i + 3] = blocks[j]
-            J[n + i][3 * i : 3 * i + 3] = blocks[i + 1]
-            if torsion_axes is not None:
-                J[2 * n + i][3 * i : 3 * i + 3, 0] = -left_jacobian_inverse(e) @ torsion_axes[i]
-    if want:
-        for j, b in enumerate(J):
-            H[j] = b
-    return out
+        tau = np.array([values.atDouble(keys[2 * n + i]) for i in range(n)])
+        mount = _rot_z(tau) @ mount
+    # Rotation vectors of the whole segments (rows 0..n-1) and of IMU i's arc of segment i
+    # (rows n..2n-1): w = (-q_y, q_x, 0) scaled.
+    w = np.zeros((2 * n, 3))
+    w[:n, 0], w[:n, 1] = -q[:, 1], q[:, 0]
+    w[n:] = s[:, None] * w[:n]
+    K = _skew(w)
+    KK = K @ K
+    sinc, cosc, jr, _ = _coefficients(np.einsum("ij,ij->i", w, w))
+    R = _I3 + sinc[:, None, None] * K + cosc[:, None, None] * KK
+    # C[i] = R(q_1) ... R(q_i) (0-based: the first i whole segments), C[0] = I
+    C = np.empty((n, 3, 3))
+    C[0] = _I3
+    for i in range(1, n):
+        C[i] = C[i - 1] @ R[i - 1]
+    T = R[n:] @ mount
+    R_hat = _rot_z(theta) @ (R_W_0 @ (C @ T))
+    R_hat_t = np.swapaxes(R_hat, 1, 2)
+    e = _log(R_hat_t @ R_meas)
+    if H is None:
+        return e.reshape(-1)
+    # R_hat(x + d) = R_hat Exp(J_body d), so e(x + d) = e - J_l^{-1}(e) J_body d.
+    Ke = _skew(e)
+    M = -(_I3 - 0.5 * Ke + _coefficients(np.einsum("ij,ij->i", e, e))[3][:, None, None] * (Ke @ Ke))
+    Jr = _I3 - cosc[:, None, None] * K + jr[:, None, None] * KK  # (2n, 3, 3)
+    # blocks[i, j] = d e_i / d q_j, (3, 2): zero above the diagonal (IMU i sees q_1..q_i)
+    A = M @ np.swapaxes(C @ T, 1, 2)  # M_i T_i^T C_i^T
+    C_next = np.empty((n, 3, 3))  # C_{j+1}
+    C_next[: n - 1] = C[1:]
+    C_next[n - 1] = C[n - 1] @ R[n - 1]
+    G = C_next @ Jr[:n] @ B_BEND  # (n, 3, 2)
+    blocks = np.einsum("iab,jbc->ijac", A, G)
+    blocks *= np.tril(np.ones((n, n)), -1)[:, :, None, None]
+    diag = (M @ np.swapaxes(mount, 1, 2) @ Jr[n:] @ B_BEND) * s[:, None, None]
+    idx = np.arange(n)
+    blocks[idx, idx] = diag
+    # (IMU i, key j, 3, 2) -> per key j, the (3 n, 2) column block
+    Hq = np.ascontiguousarray(np.transpose(blocks, (1, 0, 2, 3)).reshape(n, 3 * n, 2))
+    Hd = np.zeros((n, 3 * n, 1))
+    Hd[idx[:, None], 3 * idx[:, None] + np.arange(3), 0] = np.einsum(
+        "iab,ib->ia", M, R_hat_t[:, :, 2]
+    )
+    for j in range(n):
+        H[j] = Hq[j]
+        H[n + j] = Hd[j]
+    if torsion_axes is not None:
+        axes = np.asarray(torsion_axes, dtype=float)
+        Ht = np.zeros((n, 3 * n, 1))
+        Ht[idx[:, None], 3 * idx[:, None] + np.arange(3), 0] = np.einsum("iab,ib->ia", M, axes)
+        for j in range(n):
+            H[2 * n + j] = Ht[j]
+    return e.reshape(-1)
+
+
+def _rot_z(angle: Array) -> Array:
+    """``Exp(angle_i e_z)`` of each angle (m,), rad -> (m, 3, 3)."""
+    c, sn = np.cos(angle), np.sin(angle)
+    R = np.zeros(angle.shape + (3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -sn, sn, c, 1.0
+    return R
 
 
 def frame_orientation_factor(
@@ -205,16 +318,17 @@ def frame_orientation_factor(
     """
     n = len(imu_s)
     keys = [q_key(i, k) for i in range(n)] + [drift_key(i, k) for i in range(n)]
+    mount = np.ascontiguousarray(np.asarray(R_mount, dtype=float).reshape(n, 3, 3))
     axes = None
     if torsion:
         keys += [torsion_key(i, k) for i in range(n)]
-        axes = tuple(np.ascontiguousarray(np.asarray(R, dtype=float).T[:, 2]) for R in R_mount)
+        axes = np.ascontiguousarray(mount[:, 2, :])  # a_i = R_mount_i^T e_z
     fn = partial(
         frame_orientation_error,
-        tuple(np.ascontiguousarray(R, dtype=float) for R in R_measured),
+        np.ascontiguousarray(np.asarray(R_measured, dtype=float).reshape(n, 3, 3)),
         np.ascontiguousarray(R_W_0, dtype=float),
-        tuple(float(x) for x in imu_s),
-        tuple(np.ascontiguousarray(R, dtype=float) for R in R_mount),
+        np.asarray(imu_s, dtype=float).reshape(n).copy(),
+        mount,
         axes,
     )
     noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(np.asarray(sigmas, dtype=float), 3))

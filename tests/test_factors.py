@@ -182,8 +182,10 @@ def test_priors_and_keys_are_distinct():
 
 
 @pytest.mark.parametrize("zero", [False, True])
-def test_frame_factor_stacks_the_imu_factors(rng, zero):
-    n = 3
+@pytest.mark.parametrize("n", [3, 8])
+def test_frame_factor_stacks_the_imu_factors(rng, zero, n):
+    """The frame factor, vectorised over the IMUs, equals the IMU-by-IMU factors (3 and 8
+    segments: the 8 IMUs' chains are where the two forms' products differ most)."""
     q, R0, s, mount = _case(rng, n, zero=zero)
     theta = np.zeros(n) if zero else rng.uniform(-1, 1, n)
     R_imu = k.imu_orientations(q, R0, s, mount)
