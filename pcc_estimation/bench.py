@@ -1,4 +1,5 @@
-"""Speed benchmarks behind ``pcc bench`` (2 segments, 20 Hz, simulated).
+"""Speed benchmarks behind ``pcc bench`` (2 segments, 20 Hz, simulated; the full run adds the
+step latency of each estimator at 2, 4 and 8 segments, 35 Hz).
 
 Timings are wall-clock on whatever machine runs them; the README quotes one run.
 """
@@ -16,11 +17,14 @@ import pandas as pd
 from .calibration import calibrate
 from .estimators import frames_of, make_estimator
 from .recording import Recording, read_recording, write_recording
-from .simulate import SCENARIOS, Scenario, simulate_recording
+from .simulate import SCENARIOS, Scenario, resize_scenario, simulate_recording
 
 __all__ = ["run_bench", "bench_rows"]
 
 LONG_S = 2.5 * 3600.0  # the seed's static experiment: nine poses of 15 min
+SEGMENTS = (2, 4, 8)  # the scaling rows: up to the 8 IMUs of real arms
+SEGMENT_RATE_HZ = 35.0  # the public 8-BNO055 bag's rate
+SEGMENT_LENGTH_M = 0.1  # per segment
 
 
 def _scenario(duration: float) -> Scenario:
@@ -115,6 +119,8 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
                 }
             )
     rows += _graph_rows(quick)
+    if not quick:
+        rows += _segment_rows()
     with tempfile.TemporaryDirectory() as tmp:
         path = write_recording(os.path.join(tmp, "rec"), rec.meta, rec.frames)
         t0 = time.perf_counter()
@@ -185,6 +191,50 @@ def _graph_rows(quick: bool) -> list[dict[str, object]]:
             "note": "whole-recording smoothing with std",
         }
     )
+    return rows
+
+
+def _segment_rows(duration: float = 10.0) -> list[dict[str, object]]:
+    """Step latency of closed-form, EKF, graph and smoother at 2, 4 and 8 segments.
+
+    ``duration`` s of the dynamic preset at 35 Hz with segments of 0.1 m, timed after the first
+    quarter (the smoother's window filled); the note gives each median as a multiple of the
+    same estimator's at 2 segments, to set against the state size (4 variables per segment).
+    """
+    rows: list[dict[str, object]] = []
+    base: dict[str, float] = {}
+    for n in SEGMENTS:
+        sc = resize_scenario(SCENARIOS["seed-dynamic"], n)
+        sc = replace(
+            sc,
+            lengths=(SEGMENT_LENGTH_M,) * n,
+            duration=duration,
+            rate_hz=SEGMENT_RATE_HZ,
+            raw=False,
+            mocap=False,
+            name="bench",
+        )
+        rec = simulate_recording(sc)
+        for name in ("closed-form", "ekf", "graph", "smoother"):
+            lat = _latency(name, rec, len(rec))[len(rec) // 4 :]
+            median = float(np.median(lat))
+            base.setdefault(name, median)
+            rows.append(
+                {
+                    "measurement": f"{name} step latency, {n} segments, median",
+                    "value": median,
+                    "unit": "us",
+                    "note": f"{SEGMENT_RATE_HZ:g} Hz, {median / base[name]:.1f}x of 2 segments",
+                }
+            )
+            rows.append(
+                {
+                    "measurement": f"{name} step latency, {n} segments, p99",
+                    "value": float(np.percentile(lat, 99)),
+                    "unit": "us",
+                    "note": f"{len(lat)} frames",
+                }
+            )
     return rows
 
 
