@@ -31,6 +31,9 @@ _SERIES_BELOW_SQ = SERIES_BELOW * SERIES_BELOW
 # As the model's log: within this of pi the axis comes from the symmetric part.
 _LOG_NEAR_PI = math.pi - 1e-2
 
+# From this many IMUs the frame factor is vectorised over them (frame_orientation_error).
+_BATCHED_FROM = 4
+
 # Segments per frame the key layout leaves room for.
 _MAX_SEGMENTS = 1000
 
@@ -197,7 +200,9 @@ def frame_orientation_error(
     products ``C_i = R(q_1) ... R(q_{i-1})`` the block of IMU i on segment j < i factors as
     ``(-J_l^{-1}(e_i) T_i^T C_i^T) (C_{j+1} J_r(q_j) B)``, ``T_i = R(s_i q_i) R_mount_i``: an
     (n, n) grid of 3x3 by 3x2 products in one ``einsum``. Equal to the IMU-by-IMU form to
-    rounding (the chain products are associated differently).
+    rounding (the chain products are associated differently). Its ~60 numpy calls cost more
+    than the loop below 4 IMUs (measured per linearisation: 2 IMUs 223 / 112 us batched / loop,
+    4: 229 / 285, 8: 272 / 784 us), so fewer IMUs take the loop.
 
     Parameters
     ----------
@@ -220,6 +225,60 @@ def frame_orientation_error(
     ndarray, shape (3 n,)
         rad; rows ``3 i : 3 i + 3`` belong to IMU i+1.
     """
+    if len(imu_s) < _BATCHED_FROM:
+        return _frame_error_loop(R_measured, R_W_0, imu_s, R_mount, torsion_axes, this, values, H)
+    return _frame_error_batched(R_measured, R_W_0, imu_s, R_mount, torsion_axes, this, values, H)
+
+
+def _frame_error_loop(
+    R_measured: Array | tuple[Array, ...],
+    R_W_0: Array,
+    imu_s: Array | tuple[float, ...],
+    R_mount: Array | tuple[Array, ...],
+    torsion_axes: Array | tuple[Array, ...] | None,
+    this: gtsam.CustomFactor,
+    values: gtsam.Values,
+    H: list[Array] | None,
+) -> Array:
+    """:func:`frame_orientation_error` IMU by IMU (:func:`imu_residual` each)."""
+    keys = this.keys()
+    n = len(R_measured)
+    qs = [values.atVector(keys[j]) for j in range(n)]
+    want = H is not None
+    J = [np.zeros((3 * n, 2)) for _ in range(n)] + [np.zeros((3 * n, 1)) for _ in range(n)]
+    if torsion_axes is not None:
+        J += [np.zeros((3 * n, 1)) for _ in range(n)]
+    out = np.empty(3 * n)
+    for i in range(n):
+        theta = values.atDouble(keys[n + i])
+        mount = R_mount[i]
+        if torsion_axes is not None:
+            mount = rot_z(values.atDouble(keys[2 * n + i])) @ mount
+        e, blocks = imu_residual(R_measured[i], R_W_0, imu_s[i], mount, qs[: i + 1], theta, want)
+        out[3 * i : 3 * i + 3] = e
+        if want:
+            for j in range(i + 1):
+                J[j][3 * i : 3 * i + 3] = blocks[j]
+            J[n + i][3 * i : 3 * i + 3] = blocks[i + 1]
+            if torsion_axes is not None:
+                J[2 * n + i][3 * i : 3 * i + 3, 0] = -left_jacobian_inverse(e) @ torsion_axes[i]
+    if want:
+        for j, b in enumerate(J):
+            H[j] = b
+    return out
+
+
+def _frame_error_batched(
+    R_measured: Array | tuple[Array, ...],
+    R_W_0: Array,
+    imu_s: Array | tuple[float, ...],
+    R_mount: Array | tuple[Array, ...],
+    torsion_axes: Array | tuple[Array, ...] | None,
+    this: gtsam.CustomFactor,
+    values: gtsam.Values,
+    H: list[Array] | None,
+) -> Array:
+    """:func:`frame_orientation_error` vectorised over the IMUs (see there)."""
     keys = this.keys()
     R_meas = np.asarray(R_measured, dtype=float)
     s = np.asarray(imu_s, dtype=float)

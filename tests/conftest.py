@@ -12,6 +12,9 @@ import pytest
 TOL_VECTORS = 1e-9
 #: Analytic vs numerical derivatives (central differences, step 1e-6).
 TOL_JACOBIAN = 1e-7
+# The frame factor vectorised over the IMUs against IMU by IMU: the chain's products associate
+# differently (rounding only).
+TOL_FRAME_FACTOR = 1e-12
 #: Noise-free estimation must be exact to this, rad.
 TOL_EXACT = 1e-9
 #: Importers: a value whose stamp lies on the frame grid is reproduced to this (float rounding

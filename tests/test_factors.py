@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 from pcc_estimation import factors as F
 from pcc_estimation import kinematics as k
 
-from .conftest import TOL_JACOBIAN
+from .conftest import TOL_FRAME_FACTOR, TOL_JACOBIAN
 
 SIGMA = gtsam.noiseModel.Isotropic.Sigma(3, 0.01)
 
@@ -301,3 +301,28 @@ def test_torsion_factors_are_a_stationary_process():
     C = marg.jointMarginalCovariance(keys).fullMatrix()
     rho = C[0, 1] / math.sqrt(C[0, 0] * C[1, 1])
     assert abs(rho - math.exp(-1.0)) < 0.05, rho
+
+
+@pytest.mark.parametrize("n", [1, 3, 8])
+def test_frame_factor_batched_equals_loop(rng, n):
+    """The two forms of the frame factor (vectorised from 4 IMUs, IMU by IMU below) agree,
+    residuals and every Jacobian, torsion included."""
+    from pcc_estimation.factors.pcc_factors import _frame_error_batched, _frame_error_loop
+
+    q, R0, s, mount = _case(rng, n)
+    R_meas = np.array(
+        [k.exp_so3(rng.normal(scale=0.1, size=3)) @ R for R in k.imu_orientations(q, R0, s, mount)]
+    )
+    f = F.frame_orientation_factor(0, R_meas, R0, s, mount, np.full(n, 0.01), torsion=True)
+    v = gtsam.Values()
+    for i in range(n):
+        v.insert(F.q_key(i, 0), q[i].copy())
+        v.insert(F.drift_key(i, 0), float(rng.uniform(-1, 1)))
+        v.insert(F.torsion_key(i, 0), float(rng.uniform(-0.2, 0.2)))
+    axes = mount[:, 2, :].copy()
+    H1, H2 = [None] * (3 * n), [None] * (3 * n)
+    e1 = _frame_error_loop(R_meas, R0, s, mount, axes, f, v, H1)
+    e2 = _frame_error_batched(R_meas, R0, s, mount, axes, f, v, H2)
+    np.testing.assert_allclose(e2, e1, atol=TOL_FRAME_FACTOR)
+    for a, b in zip(H1, H2, strict=True):
+        np.testing.assert_allclose(b, a, atol=TOL_FRAME_FACTOR)
