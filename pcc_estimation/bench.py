@@ -19,7 +19,7 @@ from .estimators import frames_of, make_estimator
 from .recording import Recording, read_recording, write_recording
 from .simulate import SCENARIOS, Scenario, resize_scenario, simulate_recording
 
-__all__ = ["run_bench", "bench_rows"]
+__all__ = ["run_bench", "bench_rows", "segment_rows"]
 
 LONG_S = 2.5 * 3600.0  # the seed's static experiment: nine poses of 15 min
 SEGMENTS = (2, 4, 8)  # the scaling rows: up to the 8 IMUs of real arms
@@ -120,7 +120,7 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
             )
     rows += _graph_rows(quick)
     if not quick:
-        rows += _segment_rows()
+        rows += segment_rows()
     with tempfile.TemporaryDirectory() as tmp:
         path = write_recording(os.path.join(tmp, "rec"), rec.meta, rec.frames)
         t0 = time.perf_counter()
@@ -194,16 +194,31 @@ def _graph_rows(quick: bool) -> list[dict[str, object]]:
     return rows
 
 
-def _segment_rows(duration: float = 10.0) -> list[dict[str, object]]:
+def segment_rows(
+    duration: float = 10.0, repeats: int = 1, segments: tuple[int, ...] = SEGMENTS
+) -> list[dict[str, object]]:
     """Step latency of closed-form, EKF, graph and smoother at 2, 4 and 8 segments.
 
-    ``duration`` s of the dynamic preset at 35 Hz with segments of 0.1 m, timed after the first
-    quarter (the smoother's window filled); the note gives each median as a multiple of the
-    same estimator's at 2 segments, to set against the state size (4 variables per segment).
+    Parameters
+    ----------
+    duration : float
+        Length of each recording (the dynamic preset at 35 Hz, segments of 0.1 m), s; frames
+        are timed after the first quarter (the smoother's window filled).
+    repeats : int
+        Runs per estimator and size; each statistic is the least over them (a shared machine).
+    segments : tuple of int
+        The sizes; the first is the reference of the notes' multiples.
+
+    Returns
+    -------
+    list of dict
+        Rows of the bench table, latencies in us; the note gives each median as a multiple of
+        the same estimator's at the first size, to set against the state size (4 variables per
+        segment).
     """
     rows: list[dict[str, object]] = []
     base: dict[str, float] = {}
-    for n in SEGMENTS:
+    for n in segments:
         sc = resize_scenario(SCENARIOS["seed-dynamic"], n)
         sc = replace(
             sc,
@@ -216,23 +231,24 @@ def _segment_rows(duration: float = 10.0) -> list[dict[str, object]]:
         )
         rec = simulate_recording(sc)
         for name in ("closed-form", "ekf", "graph", "smoother"):
-            lat = _latency(name, rec, len(rec))[len(rec) // 4 :]
-            median = float(np.median(lat))
+            runs = [_latency(name, rec, len(rec))[len(rec) // 4 :] for _ in range(repeats)]
+            median = min(float(np.median(lat)) for lat in runs)
             base.setdefault(name, median)
             rows.append(
                 {
                     "measurement": f"{name} step latency, {n} segments, median",
                     "value": median,
                     "unit": "us",
-                    "note": f"{SEGMENT_RATE_HZ:g} Hz, {median / base[name]:.1f}x of 2 segments",
+                    "note": f"{SEGMENT_RATE_HZ:g} Hz, {median / base[name]:.1f}x of "
+                    f"{segments[0]} segments",
                 }
             )
             rows.append(
                 {
                     "measurement": f"{name} step latency, {n} segments, p99",
-                    "value": float(np.percentile(lat, 99)),
+                    "value": min(float(np.percentile(lat, 99)) for lat in runs),
                     "unit": "us",
-                    "note": f"{len(lat)} frames",
+                    "note": f"{len(runs[0])} frames, least of {repeats}",
                 }
             )
     return rows

@@ -174,3 +174,13 @@ def test_real_arm_without_length_sensors(tmp_path: Path) -> None:
     v = pd.read_csv(tmp_path / "verdicts.csv").iloc[0]
     assert "no length sensors" in v.text and v.declared_best == "ekf"
     assert "| sensors (oracle: true) | 0.00 | - |" in (tmp_path / "real_arm.md").read_text()
+
+
+def test_segment_scaling_table(capsys) -> None:
+    """The segment-scaling table (issue 17): one row pair per estimator and size."""
+    assert (
+        _load("segment_scaling").main(["--repeats", "1", "--duration", "3", "--segments", "1"]) == 0
+    )
+    out = capsys.readouterr().out
+    for name in ("closed-form", "ekf", "graph", "smoother"):
+        assert f"{name} step latency, 1 segments, median" in out
