@@ -374,9 +374,10 @@ def joint_covariances(source: gtsam.Marginals | gtsam.ISAM2, keys: list[int]) ->
 
     One ``jointMarginalCovariance`` over the frame's keys instead of ``marginalCovariance`` per
     key: each per-key call recomputes the Bayes tree's shortcut to the root, so with 4 n keys per
-    frame that part grew with the square of the segments (measured with 8 segments: 24-32 calls,
-    4-34 ms per smoother update, against 0.4 ms for the joint one). The diagonal blocks are the
-    same to rounding (1e-13 relative).
+    frame that part grew with the square of the segments (measured with 8 segments, 32 keys:
+    4-34 ms per smoother update, against a median of 0.4-0.7 ms for the joint one; both spike
+    when a batch re-elimination has moved the newest frame away from the tree's root). The
+    diagonal blocks are the same to rounding (1e-13 relative).
 
     Parameters
     ----------
