@@ -134,6 +134,7 @@ def frame_orientation_error(
     this: gtsam.CustomFactor,
     values: gtsam.Values,
     H: list[Array] | None,
+    cache: dict | None = None,
 ) -> Array:
     """All n IMU residuals of one frame, stacked (keys ``q_1..q_n, theta_1..theta_n`` and, with
     ``torsion_axes``, ``tau_1..tau_n``).
@@ -146,6 +147,13 @@ def frame_orientation_error(
     backbone tangent in the IMU frame, bound in ``torsion_axes``); then
     ``d e / d tau_i = -J_l^{-1}(e) a_i``.
 
+    ``cache`` (a dict bound per factor by :func:`frame_orientation_factor`) keeps the last
+    residual and Jacobians with the variable values they were computed at, and returns them when
+    gtsam asks again at exactly those values. ISAM2 moves a variable's linearisation point only
+    when it relinearises that variable, so its batch steps, which relinearise every factor of the
+    window (a fixed-lag smoother's marginalisation triggers them), find most frames unmoved: the
+    cached answer is the one the computation would give, bit for bit, without its cost.
+
     Returns
     -------
     ndarray, shape (3 n,)
@@ -155,6 +163,15 @@ def frame_orientation_error(
     n = len(R_measured)
     qs = [values.atVector(keys[j]) for j in range(n)]
     want = H is not None
+    at = None
+    if cache is not None:
+        scalars = [values.atDouble(keys[j]) for j in range(n, len(keys))]
+        at = (*(float(x) for q in qs for x in q), *scalars)
+        if cache.get("at") == at and (not want or "H" in cache):
+            if want:
+                for j, b in enumerate(cache["H"]):
+                    H[j] = b
+            return cache["e"]
     J = [np.zeros((3 * n, 2)) for _ in range(n)] + [np.zeros((3 * n, 1)) for _ in range(n)]
     if torsion_axes is not None:
         J += [np.zeros((3 * n, 1)) for _ in range(n)]
@@ -175,6 +192,12 @@ def frame_orientation_error(
     if want:
         for j, b in enumerate(J):
             H[j] = b
+    if cache is not None:
+        cache.clear()
+        cache["at"] = at
+        cache["e"] = out
+        if want:
+            cache["H"] = J
     return out
 
 
@@ -216,6 +239,7 @@ def frame_orientation_factor(
         tuple(float(x) for x in imu_s),
         tuple(np.ascontiguousarray(R, dtype=float) for R in R_mount),
         axes,
+        cache={},
     )
     noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(np.asarray(sigmas, dtype=float), 3))
     return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), fn)

@@ -4,6 +4,7 @@ derivatives at seeded random points and at exactly q = 0."""
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import gtsam
 import numpy as np
@@ -280,6 +281,38 @@ def test_frame_factor_with_torsion(rng, zero):
         np.testing.assert_allclose(
             H[j], numericalDerivative11(h, x0, delta=1e-6), atol=TOL_JACOBIAN
         )
+
+
+def test_frame_factor_cache_answers_exactly_as_the_computation(rng):
+    """The frame factor's cache (what spares ISAM2's batch relinearisations) gives the residual
+    and Jacobians the computation gives, bit for bit, at the values it was computed at, and
+    recomputes at any other: linearising the cached factor and a cache-free twin at a sequence
+    of points (repeats, moves of one variable, errors without Jacobians in between) agrees."""
+    n = 2
+    q, R0, s, mount = _case(rng, n)
+    R_meas = np.array(
+        [k.exp_so3(rng.normal(scale=0.1, size=3)) @ R for R in k.imu_orientations(q, R0, s, mount)]
+    )
+    cached = F.frame_orientation_factor(0, R_meas, R0, s, mount, np.full(n, 0.01), torsion=True)
+    axes = tuple(np.asarray(m).T[:, 2].copy() for m in mount)
+    fn = partial(F.frame_orientation_error, tuple(R_meas), R0, tuple(s), tuple(mount), axes)
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.full(3 * n, 0.01))
+    fresh = gtsam.CustomFactor(noise, cached.keys(), fn)
+    base = np.concatenate([q.ravel(), rng.uniform(-1, 1, n), rng.uniform(-0.1, 0.1, n)])
+    moves = [None, None, 0, None, 5, 5, None, 3]
+    x = base.copy()
+    for move in moves:
+        if move is not None:
+            x[move] += 1e-3
+        v = gtsam.Values()
+        for i in range(n):
+            v.insert(F.q_key(i, 0), x[2 * i : 2 * i + 2].copy())
+            v.insert(F.drift_key(i, 0), float(x[2 * n + i]))
+            v.insert(F.torsion_key(i, 0), float(x[3 * n + i]))
+        assert cached.error(v) == fresh.error(v)
+        a, b = cached.linearize(v), fresh.linearize(v)
+        np.testing.assert_array_equal(a.jacobian()[0], b.jacobian()[0])
+        np.testing.assert_array_equal(a.jacobian()[1], b.jacobian()[1])
 
 
 def test_torsion_factors_are_a_stationary_process():
