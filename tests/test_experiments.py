@@ -174,3 +174,11 @@ def test_real_arm_without_length_sensors(tmp_path: Path) -> None:
     v = pd.read_csv(tmp_path / "verdicts.csv").iloc[0]
     assert "no length sensors" in v.text and v.declared_best == "ekf"
     assert "| sensors (oracle: true) | 0.00 | - |" in (tmp_path / "real_arm.md").read_text()
+
+
+def test_smoother_latency_table(capsys) -> None:
+    """The smoother's latency table on 4 s at 50 Hz, one repeat."""
+    script = _load("smoother_latency")
+    assert script.main(["--rate", "50", "--seconds", "4", "--skip", "0.5", "--repeats", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "| cpu |" in out and "batch steps" in out and "catch-up" in out
