@@ -35,8 +35,13 @@ def _scenario(duration: float) -> Scenario:
     )
 
 
-def _latency(name: str, rec: Recording, frames: int) -> np.ndarray:
-    """Per-frame ``step`` latencies in us over the first ``frames`` frames after calibration."""
+def _latency(
+    name: str, rec: Recording, frames: int, batch_steps: list[bool] | None = None
+) -> np.ndarray:
+    """Per-frame ``step`` latencies in us over the first ``frames`` frames after calibration.
+
+    ``batch_steps`` (smoother only) receives, per frame, whether gtsam's ISAM2 took a batch step
+    in its update (reordered and relinearised every factor of the window: the spikes)."""
     est = make_estimator(name)
     est.reset(calibrate(rec))
     out = []
@@ -46,6 +51,8 @@ def _latency(name: str, rec: Recording, frames: int) -> np.ndarray:
         t0 = time.perf_counter()
         est.step(f)
         out.append(time.perf_counter() - t0)
+        if batch_steps is not None:
+            batch_steps.append(est.state.smoother.getISAM2Result().getBatchReorderTriggered())
     return 1e6 * np.array(out)
 
 
@@ -146,7 +153,8 @@ def _graph_rows(quick: bool) -> list[dict[str, object]]:
         )
         rec = simulate_recording(sc)
         for name in ("graph", "smoother"):
-            lat = _latency(name, rec, len(rec))[len(rec) // 4 :]  # after the window fills
+            batch: list[bool] | None = [] if name == "smoother" else None
+            lat = _latency(name, rec, len(rec), batch)[len(rec) // 4 :]  # after the window fills
             note = f"{rate:g} Hz, lag 1 s" if name == "smoother" else f"{rate:g} Hz"
             rows.append(
                 {
@@ -172,6 +180,23 @@ def _graph_rows(quick: bool) -> list[dict[str, object]]:
                     "note": note,
                 }
             )
+            rows.append(
+                {
+                    "measurement": f"{name} update latency, max",
+                    "value": float(np.max(lat)),
+                    "unit": "us",
+                    "note": note,
+                }
+            )
+            if batch is not None:
+                rows.append(
+                    {
+                        "measurement": "smoother updates relinearising the whole window",
+                        "value": 100.0 * float(np.mean(batch[len(rec) // 4 :])),
+                        "unit": "%",
+                        "note": f"{note}: ISAM2 batch steps",
+                    }
+                )
     minutes = 0.5 if quick else 10.0
     rec = simulate_recording(_scenario(60.0 * minutes))
     est = make_estimator("smoother", batch=True)
