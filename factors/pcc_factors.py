@@ -184,6 +184,7 @@ def frame_orientation_error(
     this: gtsam.CustomFactor,
     values: gtsam.Values,
     H: list[Array] | None,
+    cache: dict | None = None,
 ) -> Array:
     """All n IMU residuals of one frame, stacked (keys ``q_1..q_n, theta_1..theta_n`` and, with
     ``torsion_axes``, ``tau_1..tau_n``).
@@ -220,14 +221,41 @@ def frame_orientation_error(
         gtsam's CustomFactor callback arguments; ``H`` (when not None) receives one Jacobian per
         key: (3 n, 2) for each ``q_j``, (3 n, 1) for each ``theta_i`` and ``tau_i``.
 
+    ``cache`` (a dict bound per factor by :func:`frame_orientation_factor`) keeps the last
+    residual and Jacobians with the variable values they were computed at, and returns them when
+    gtsam asks again at exactly those values. ISAM2 moves a variable's linearisation point only
+    when it relinearises that variable, so its batch steps, which relinearise every factor of the
+    window (a fixed-lag smoother's marginalisation triggers them), find most frames unmoved: the
+    cached answer is the one the computation would give, bit for bit, without its cost.
+
     Returns
     -------
     ndarray, shape (3 n,)
         rad; rows ``3 i : 3 i + 3`` belong to IMU i+1.
     """
-    if len(imu_s) < _BATCHED_FROM:
-        return _frame_error_loop(R_measured, R_W_0, imu_s, R_mount, torsion_axes, this, values, H)
-    return _frame_error_batched(R_measured, R_W_0, imu_s, R_mount, torsion_axes, this, values, H)
+    at = None
+    if cache is not None:
+        keys = this.keys()
+        n = len(imu_s)
+        at = (
+            *(float(x) for j in range(n) for x in values.atVector(keys[j])),
+            *(values.atDouble(keys[j]) for j in range(n, len(keys))),
+        )
+        if cache.get("at") == at and (H is None or "H" in cache):
+            if H is not None:
+                # gtsam takes over the arrays handed to it: hand it copies, keep our own
+                for j, b in enumerate(cache["H"]):
+                    H[j] = b.copy()
+            return cache["e"]
+    form = _frame_error_loop if len(imu_s) < _BATCHED_FROM else _frame_error_batched
+    out = form(R_measured, R_W_0, imu_s, R_mount, torsion_axes, this, values, H)
+    if cache is not None:
+        cache.clear()
+        cache["at"] = at
+        cache["e"] = out
+        if H is not None:
+            cache["H"] = [np.array(b, dtype=float) for b in H]
+    return out
 
 
 def _frame_error_loop(
@@ -389,6 +417,7 @@ def frame_orientation_factor(
         np.asarray(imu_s, dtype=float).reshape(n).copy(),
         mount,
         axes,
+        cache={},
     )
     noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(np.asarray(sigmas, dtype=float), 3))
     return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), fn)

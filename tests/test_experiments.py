@@ -184,3 +184,11 @@ def test_segment_scaling_table(capsys) -> None:
     out = capsys.readouterr().out
     for name in ("closed-form", "ekf", "graph", "smoother"):
         assert f"{name} step latency, 1 segments, median" in out
+
+
+def test_smoother_latency_table(capsys) -> None:
+    """The smoother's latency table on 4 s at 50 Hz, one repeat."""
+    script = _load("smoother_latency")
+    assert script.main(["--rate", "50", "--seconds", "4", "--skip", "0.5", "--repeats", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "| cpu |" in out and "batch steps" in out and "catch-up" in out
