@@ -9,6 +9,7 @@ against the simulator's own truth.
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -145,3 +146,37 @@ def test_control_on_devices_records_the_plants_truth(tmp_path):
     np.testing.assert_array_equal(target, np.where(rec.t[:, None] >= CAL, q_target, 0.0))
     est = pd.read_csv(folder / "estimates.csv")
     assert np.isfinite(ev.summarize(ev.frame_errors(rec, est), rec)["tip_err_pct"])
+
+
+def test_frames_read_together_are_behind_once():
+    """Frames the loop reads together waited for it: all but the newest are behind, and a late
+    one is behind, each frame counted once (they were counted twice, queued and late: 1606 of
+    1001 frames behind at 100 Hz). The interval (0.5 s) is far above the loop's own time per
+    frame, so only the five frames read a second late count."""
+    from pcc_estimation.drivers.imu_protocol import ImuFrame
+    from pcc_estimation.estimators import make_estimator
+    from pcc_estimation.live import run_live
+    from pcc_estimation.recording import RobotSpec, SegmentSpec
+
+    period_us = 500_000
+    ident = np.tile([1.0, 0.0, 0.0, 0.0], (2, 1))
+
+    class Stream:
+        port = "fake"
+        k = 0
+
+        def read(self):
+            # one frame per read, but frames 10-14 arrive in one read, a second late
+            count = 5 if self.k == 10 else 1
+            now = time.monotonic() - (1.0 if count > 1 else 0.0)
+            out = [
+                ImuFrame(j, j * period_us, ident, np.full((2, 4), 3), host_time=now)
+                for j in range(self.k, self.k + count)
+            ]
+            self.k += count
+            return out
+
+    robot = RobotSpec((SegmentSpec(0.375), SegmentSpec(0.375)))
+    est = make_estimator("baseline")
+    stats = run_live(Stream(), est, robot, 2.0, 10.0, calibration_s=2.0, report=None)
+    assert stats.behind == 5

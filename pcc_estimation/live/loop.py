@@ -120,6 +120,7 @@ class LiveRun:
         self.clock = StreamClock(max(1, round(1e6 / config.rate_hz)))
         self.t = -math.inf
         self.calibrated = False
+        self._queued = 0  # frames of the current read still to come after this one
         self.pending: list[tuple[Frame, ImuFrame]] = []  # the calibration window, so far
         self.status: Reporter | None = None
         self.recorder: Recorder | None = None
@@ -151,11 +152,12 @@ class LiveRun:
                 self.est_file = open(path, "w", buffering=1)  # noqa: SIM115
             while True:
                 frames = self.stream.read()
-                if len(frames) > 1:
-                    self.stats.behind += len(frames) - 1
+                # frames read together waited for the loop: all but the newest are behind
+                self._queued = len(frames) - 1
                 for f in frames:
                     if self._frame(f):
                         return self.stats
+                    self._queued -= 1
         finally:
             self._close()
 
@@ -284,7 +286,8 @@ class LiveRun:
         self.stats.frames += 1
         if live:
             self.stats.latency.add(lat)
-            if lat > self.period:
+            # each frame counted once: queued behind a newer one, or estimated late
+            if self._queued > 0 or lat > self.period:
                 self.stats.behind += 1
         if self.est_file is not None:
             self._write_estimate(est)
