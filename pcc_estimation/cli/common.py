@@ -8,7 +8,7 @@ import json
 import sys
 import textwrap
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..argtypes import id_list
 from ..calibration import CALIBRATION_METHODS, GAUGE_FIRST
@@ -22,6 +22,9 @@ from ..estimators import (
     parameter_names,
 )
 from ..recording import Recording, RecordingError, read_recording
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "DEFAULT_SCENARIO",
@@ -142,6 +145,23 @@ def _load(path: str, skip_bad: bool) -> Recording:
             file=sys.stderr,
         )
     return rec
+
+
+def _read_estimates(path: str | Path, rec: Recording) -> pd.DataFrame:
+    """An estimate CSV of ``rec`` (pcc reprocess, compare, live --record), checked against it;
+    an unreadable file or one of another recording is one line naming the file."""
+    import pandas as pd
+
+    from ..evaluation import check_estimates
+
+    try:
+        est = pd.read_csv(path)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as e:
+        raise CliError(f"{path}: cannot read estimates ({e})") from None
+    except UnicodeDecodeError:
+        raise CliError(f"{path}: not a text CSV file (estimates expected)") from None
+    check_estimates(est, rec, source=str(path))
+    return est
 
 
 def _check_output(args: argparse.Namespace, target: str | Path, **kw: Any) -> Path:

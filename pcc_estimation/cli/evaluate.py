@@ -6,10 +6,8 @@ import argparse
 import re
 from pathlib import Path
 
-import pandas as pd
-
 from ..argtypes import finite_float
-from .common import CliError, _check_output, _load, add_common, add_force
+from .common import _check_output, _load, _read_estimates, add_common, add_force
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -52,13 +50,7 @@ def run(args: argparse.Namespace) -> int:
             inputs=[*recording_inputs(args.recording), args.estimates],
         )
     rec = _load(args.recording, args.skip_bad)
-    try:
-        est = pd.read_csv(args.estimates)
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as e:
-        raise CliError(f"{args.estimates}: cannot read estimates ({e})") from None
-    except UnicodeDecodeError:
-        raise CliError(f"{args.estimates}: not a text CSV file (estimates expected)") from None
-    ev.check_estimates(est, rec, source=str(args.estimates))
+    est = _read_estimates(args.estimates, rec)
     errors = ev.frame_errors(rec, est)
     summary = ev.summarize(errors, rec, since=args.since)
     print(ev.format_summary(summary, title=f"{args.estimates} against {rec.source}"))

@@ -7,9 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-import pandas as pd
-
-from .common import CliError, _check_output, _load, add_force
+from .common import CliError, _check_output, _load, _read_estimates, add_force
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -56,15 +54,6 @@ def add_parser(sub) -> argparse.ArgumentParser:
     return v
 
 
-def _read_estimates(path: str) -> pd.DataFrame:
-    try:
-        return pd.read_csv(path)
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as e:
-        raise CliError(f"{path}: cannot read estimates ({e})") from None
-    except UnicodeDecodeError:
-        raise CliError(f"{path}: not a text CSV file (estimates expected)") from None
-
-
 def _names(paths: list[str]) -> list[str]:
     """Each estimate's name: its file's stem, with its folder where two stems are the same."""
     stems = [Path(p).stem for p in paths]
@@ -78,7 +67,6 @@ def run(args: argparse.Namespace) -> int:
     """Build the scene, send it to rerun and say where it went."""
     from ..calibration import calibrate
     from ..errors import PccError
-    from ..evaluation import check_estimates
     from ..output import recording_inputs
     from ..viewer import Sink, build_scene, import_rerun, log_scene, rerun_stream
 
@@ -93,8 +81,7 @@ def run(args: argparse.Namespace) -> int:
     rec = _load(args.recording, args.skip_bad)
     estimates = {}
     for name, path in zip(_names(args.estimates), args.estimates, strict=True):
-        estimates[name] = _read_estimates(path)
-        check_estimates(estimates[name], rec, source=path)  # the message names the file
+        estimates[name] = _read_estimates(path, rec)  # the message names the file
     try:
         calibration = calibrate(rec)
     except PccError as e:  # the shapes and series do not need it; the IMU frames do
