@@ -323,26 +323,15 @@ def drift_figure(
     matplotlib.figure.Figure
     """
     truth = rec.gt_drift()
-    labels = list(estimates_by_estimator)
-    rows = max(len(labels), 1)
-    fig = _new_figure((max(8.0, 4.0 * rec.n), 1.35 * rows + 1.3))
-    axes = _small_multiples(fig, rows, rec.n)
-    for k, (label, est) in enumerate(estimates_by_estimator.items()):
-        for i in range(1, rec.n + 1):
-            ax = axes[k, i - 1]
-            _shade_windows(ax, rec)
-            theta = est[schema.est_drift(i)].to_numpy(float)
-            _trace(ax, est[schema.T].to_numpy(float), np.degrees(theta), k)
-            if truth is not None:
-                ax.plot(rec.t, np.degrees(truth[:, i - 1]), **_TRUTH_STYLE)
-        _row_label(axes[k, 0], label, k, "[deg]")
-    for i, ax in enumerate(axes[0], start=1):
-        ax.set_title(f"IMU {i} drift about gravity", fontsize="medium")
-    name = title or recording_name(rec)
-    _title_and_legend(
-        fig, figure_title("drift", name, labels), _reference_handles(truth is not None, rec)
-    )
-    return fig
+    panels = [
+        (
+            schema.est_drift(i),
+            None if truth is None else truth[:, i - 1],
+            f"IMU {i} drift about gravity",
+        )
+        for i in range(1, rec.n + 1)
+    ]
+    return _angle_grid(rec, estimates_by_estimator, panels, 4.0, "drift", title)
 
 
 def plot_drift(
@@ -390,25 +379,45 @@ def q_figure(
     matplotlib.figure.Figure
     """
     truth = rec.gt_q()
+    panels = [
+        (column, None if truth is None else truth[:, i - 1, c], f"segment {i} d{'xy'[c]}")
+        for i in range(1, rec.n + 1)
+        for c, column in enumerate(schema.est_q(i))
+    ]
+    return _angle_grid(rec, estimates_by_estimator, panels, 2.6, "bending q", title)
+
+
+def _angle_grid(
+    rec: Recording,
+    estimates_by_estimator: Mapping[str, pd.DataFrame],
+    panels: Sequence[tuple[str, Array | None, str]],
+    panel_width: float,
+    what: str,
+    title: str,
+) -> Figure:
+    """Small multiples of angles over time, deg: a row per estimator, a column per panel
+    ``(estimate column in rad, its truth (T,) in rad or None, column title)``, each estimator's
+    trace under the truth, the calibration windows shaded; ``panel_width`` in inches."""
     labels = list(estimates_by_estimator)
     rows = max(len(labels), 1)
-    fig = _new_figure((max(8.0, 2.6 * 2 * rec.n), 1.35 * rows + 1.3))
-    axes = _small_multiples(fig, rows, 2 * rec.n)
+    fig = _new_figure((max(8.0, panel_width * len(panels)), 1.35 * rows + 1.3))
+    axes = _small_multiples(fig, rows, len(panels))
     for k, (label, est) in enumerate(estimates_by_estimator.items()):
-        for i in range(1, rec.n + 1):
-            for c, column in enumerate(schema.est_q(i)):
-                ax = axes[k, 2 * (i - 1) + c]
-                _shade_windows(ax, rec)
-                v = est[column].to_numpy(float)
-                _trace(ax, est[schema.T].to_numpy(float), np.degrees(v), k)
-                if truth is not None:
-                    ax.plot(rec.t, np.degrees(truth[:, i - 1, c]), **_TRUTH_STYLE)
+        for j, (column, truth, _) in enumerate(panels):
+            ax = axes[k, j]
+            _shade_windows(ax, rec)
+            v = est[column].to_numpy(float)
+            _trace(ax, est[schema.T].to_numpy(float), np.degrees(v), k)
+            if truth is not None:
+                ax.plot(rec.t, np.degrees(truth), **_TRUTH_STYLE)
         _row_label(axes[k, 0], label, k, "[deg]")
-    for j, ax in enumerate(axes[0]):
-        ax.set_title(f"segment {j // 2 + 1} d{'xy'[j % 2]}", fontsize="medium")
-    name = title or recording_name(rec)
+    for ax, (_, _, heading) in zip(axes[0], panels, strict=True):
+        ax.set_title(heading, fontsize="medium")
+    has_truth = any(truth is not None for _, truth, _ in panels)
     _title_and_legend(
-        fig, figure_title("bending q", name, labels), _reference_handles(truth is not None, rec)
+        fig,
+        figure_title(what, title or recording_name(rec), labels),
+        _reference_handles(has_truth, rec),
     )
     return fig
 
