@@ -86,3 +86,7 @@ TOL_FRAME_LSB = 0.5 + 1e-9
 #: positions as float32 (a 0.75 m arm: ~6e-8 m of rounding); scalars are float64.
 TOL_RRD_POSITION_M = 1e-6
 TOL_RRD_SCALAR = 1e-12
+#: The smoother's batch mode on overlapping chunks against the one-piece solve: the largest
+#: difference of q and drift in units of the one-piece std (the overlap's readings decide the
+#: chunk's start, not exactly the same as the whole past; issue 17).
+TOL_CHUNK_STD = 0.25

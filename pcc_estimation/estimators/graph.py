@@ -15,6 +15,7 @@ measured from the calibration window's scatter (RMS angle / sqrt(3) per axis).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -43,7 +44,16 @@ else:
     gtsam = LazyModule("gtsam", globals(), "gtsam")
     F = LazyModule("pcc_estimation.factors", globals(), "F")
 
-__all__ = ["GraphParams", "GraphEstimator", "SmootherParams", "SmootherEstimator"]
+__all__ = [
+    "GraphParams",
+    "GraphEstimator",
+    "SmootherParams",
+    "SmootherEstimator",
+    "ChunkTask",
+    "ChunkResult",
+    "chunk_plan",
+    "solve_chunk",
+]
 
 Array = NDArray[np.float64]
 
@@ -88,6 +98,20 @@ class SmootherParams(GraphParams):
     settle_tol: float = param(1e-5, "rad", ge=0)
     std: bool = param(True)  # compute marginal standard deviations (*_std columns)
     batch_max_iterations: int = param(20, ge=1)  # Gauss-Newton iterations of the batch mode
+    # The batch mode on overlapping chunks (solved independently, in parallel where the caller
+    # maps them onto workers): each chunk keeps about `chunk` s of its own frames and is solved
+    # with `overlap` s more on each side, dropped. 0: one piece. A recording shorter than 1.5
+    # chunks is one piece. The defaults are long against the model's time constants: a
+    # boundary's influence decays over the torsion's correlation time (torsion_time, 1 s) and the
+    # drift's smoothing length (orientation sigma / (drift walk sqrt(rate)): ~0.5 s where the
+    # drift is observable, ~10 s at observability 0.05), so 30 s of overlap leaves the kept
+    # frames equal to the one-piece solve within a small fraction of their std (tested).
+    chunk: float = param(300.0, "s", ge=0)
+    overlap: float = param(30.0, "s", ge=0)
+    # A chunk after the first does not start at calibration (straight, drift 0): its first frame
+    # gets priors centred on the closed-form estimate of that frame, this wide (q and drift; the
+    # torsion's is its stationary std), so the overlap's readings decide, not the prior.
+    chunk_prior_deg: float = param(10.0, "deg", gt=0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,13 +203,17 @@ class _FactorGraphBase(Estimator):
         robust: str | None = None,
         tendons: TendonReading | None = None,
         torsion_var: Array | None = None,
+        start: tuple[Array, Array] | None = None,
     ) -> gtsam.NonlinearFactorGraph:
         """IMU factors of frame k, and motion factors from k-1 (or priors when ``dt`` is None).
 
         ``robust`` overrides the drift walk's loss (the batch mode starts convex). ``tendons``
         adds the tendons' q of each instrumented segment as a weak prior on q_i with a Huber
         loss (bias-tolerant: tendons stretch, slip and bind). ``torsion_var`` (n,), rad^2, is
-        the adapted torsion level (default: the fixed one)."""
+        the adapted torsion level (default: the fixed one). ``start`` (q (n, 2), drift (n,),
+        rad), with ``dt`` None: frame k is not the calibration but the first of a chunk in
+        the middle of a recording; its priors are centred there, ``chunk_prior_deg`` wide, and
+        the torsion's is its stationary std."""
         cal = self.calibration
         p = self.params
         n = cal.n
@@ -208,18 +236,22 @@ class _FactorGraphBase(Estimator):
             sigmas = self._torsion_sigma if torsion_var is None else np.sqrt(torsion_var)
             for i in range(n):
                 s_i = float(sigmas[i])
-                for f in F.torsion_factors(i, k, dt, s_i, p.torsion_time, min(sigma0, s_i)):
+                s0 = min(sigma0, s_i) if start is None else s_i
+                for f in F.torsion_factors(i, k, dt, s_i, p.torsion_time, s0):
                     g.add(f)
         cv = self._const_velocity()
         if dt is None:
-            for f in F.prior_factors(
-                n,
-                k,
-                np.zeros((n, 2)),
-                np.zeros(n),
-                math.radians(p.prior_q_sigma_deg),
-                math.radians(p.prior_drift_sigma_deg),
-            ):
+            q_sigma = math.radians(p.prior_q_sigma_deg)
+            d_sigma = math.radians(p.prior_drift_sigma_deg)
+            v_sigma = p.prior_velocity_sigma
+            q_mean, d_mean = np.zeros((n, 2)), np.zeros(n)
+            if start is not None:
+                wide = math.radians(p.chunk_prior_deg)
+                q_sigma, d_sigma = max(q_sigma, wide), max(d_sigma, wide)
+                # the rate is unknown too: as wide, per second
+                v_sigma = max(v_sigma, wide)
+                q_mean, d_mean = start
+            for f in F.prior_factors(n, k, q_mean, d_mean, q_sigma, d_sigma):
                 g.add(f)
             if cv:
                 for i in range(n):
@@ -227,7 +259,7 @@ class _FactorGraphBase(Estimator):
                         gtsam.PriorFactorVector(
                             F.velocity_key(i, k),
                             np.zeros(2),
-                            gtsam.noiseModel.Isotropic.Sigma(2, p.prior_velocity_sigma),
+                            gtsam.noiseModel.Isotropic.Sigma(2, v_sigma),
                         )
                     )
             return g
@@ -497,84 +529,308 @@ class SmootherEstimator(_FactorGraphBase):
         recording: Recording,
         calibration: Calibration | None = None,
         progress: bool | Progress = False,
+        map_chunks: ChunkMapper | None = None,
     ) -> pd.DataFrame:
-        """Fixed-lag: frame by frame as live. ``batch=True``: one smoothed solve."""
+        """Fixed-lag: frame by frame as live. ``batch=True``: one smoothed solve, on
+        overlapping chunks where the recording is long enough (``chunk``, ``overlap``).
+
+        Parameters
+        ----------
+        recording, calibration, progress
+            As :meth:`Estimator.run`.
+        map_chunks : callable, optional
+            ``map_chunks(fn, tasks) -> [fn(task) for task in tasks]`` (in task order), e.g. on
+            Dask workers (:func:`pcc_estimation.sweep.run_tasks`); the tasks are picklable and
+            ``fn`` is module-level. Default: here, one after the other. The result is the same
+            either way.
+        """
         if not self.params.batch:
             return super().run(recording, calibration, progress)
         cal = calibrate(recording) if calibration is None else calibration
         self.reset(cal)
-        state = self._state
+        n = cal.n
         R_all = recording.R_imu()
-        # Warm start: the closed form gives every frame's q and drift in one vectorised pass.
+        # Warm start: the closed form gives every frame's q and drift in one vectorised pass
+        # (over the whole recording, so every chunk starts from the same numbers).
         from .static import ClosedFormEstimator
 
-        n = cal.n
         cf = ClosedFormEstimator().run(recording, cal)
         q0 = cf[[c for i in range(1, n + 1) for c in schema.est_q(i)]].to_numpy(float)
         d0 = cf[[schema.est_drift(i) for i in range(1, n + 1)]].to_numpy(float)
+        valid_rows: list[int] = []
+        readings: list[TendonReading | None] = []
+        for row, f in enumerate(frames_of(recording)):
+            if f.valid:
+                valid_rows.append(row)
+                readings.append(self._tendon_reading(f))
+        rows_v = np.array(valid_rows, dtype=int)
+        t = recording.t[rows_v].astype(float)
+        R_W = np.array([cal.world_orientations(R_all[row]) for row in rows_v]).reshape(-1, n, 3, 3)
+        straight = recording.meta.calibration.straight_until
+        plan = chunk_plan(t, self.params.chunk, self.params.overlap, straight)
+        tasks = [
+            ChunkTask(
+                self.params,
+                cal,
+                lo,
+                t[lo:hi],
+                R_W[lo:hi],
+                tuple(readings[lo:hi]),
+                q0[rows_v[lo:hi]],
+                d0[rows_v[lo:hi]],
+                lo == 0,
+                (a - lo, b - lo),
+            )
+            for lo, hi, a, b in plan
+        ]
+        if map_chunks is None or len(tasks) < 2:
+            results = []
+            for task in tasks:
+                results.append(solve_chunk(task))
+                if isinstance(progress, Progress):
+                    progress.update(task.keep[1] - task.keep[0])
+        else:
+            results = list(map_chunks(solve_chunk, tasks))
+        return self._stitch(recording, rows_v, readings, results)
+
+    def _stitch(
+        self,
+        recording: Recording,
+        rows_v: NDArray[np.int_],
+        readings: list[TendonReading | None],
+        results: list[ChunkResult],
+    ) -> pd.DataFrame:
+        """The chunks' kept frames as the estimate table (one row per input frame, invalid
+        frames NaN); the state left as after the last valid frame."""
+        n = self.calibration.n
+        q = np.concatenate([r.q for r in results]) if results else np.zeros((0, n, 2))
+        drift = np.concatenate([r.drift for r in results]) if results else np.zeros((0, n))
+        q_std = np.concatenate([r.q_std for r in results]) if results else q
+        d_std = np.concatenate([r.drift_std for r in results]) if results else drift
+        tors = None
+        if self._torsion:
+            tors = np.concatenate([r.torsion for r in results]) if results else drift
+        frame_of_row = {int(row): j for j, row in enumerate(rows_v)}
+        rows = []
+        for row, f in enumerate(frames_of(recording)):
+            j = frame_of_row.get(row)
+            if j is None:
+                rows.append(self._invalid(f.t).row())
+                continue
+            est = Estimate(
+                f.t,
+                q[j],
+                drift[j],
+                None,
+                q_std=q_std[j],
+                drift_std=d_std[j],
+                diagnostics={}
+                if tors is None
+                else {schema.imu_diagnostic(i + 1, "torsion"): float(tors[j, i]) for i in range(n)},
+            )
+            # the same length filter and tip as step(), frame by frame
+            rows.append(self._finish(est, readings[j]).row())
+        if len(rows_v):
+            last = results[-1]
+            kk = len(rows_v) - 1
+            values = gtsam.Values()
+            for i in range(n):
+                values.insert(F.q_key(i, kk), q[kk, i].copy())
+            for i in range(n):
+                values.insert(F.drift_key(i, kk), float(drift[kk, i]))
+            if self._const_velocity():
+                for i in range(n):
+                    values.insert(F.velocity_key(i, kk), last.velocity[i].copy())
+            if tors is not None:
+                for i in range(n):
+                    values.insert(F.torsion_key(i, kk), float(tors[kk, i]))
+            self._state = GraphState(
+                kk,
+                float(recording.t[rows_v[-1]]),
+                values,
+                (),
+                q[kk].copy(),
+                drift[kk].copy(),
+                self._state.smoother,
+                torsion=None if tors is None else tors[kk].copy(),
+            )
+        return pd.DataFrame(rows)
+
+    def _solve(self, task: ChunkTask) -> ChunkResult:
+        """One chunk's batch solve: its frames' graph, a convex (Huber) pass, the configured
+        loss, and the marginals of the kept frames."""
+        n = self.calibration.n
+        state = self._state
         # The same graph twice but for the drift walk's loss: a convex (Huber) pass from the
         # noisy closed-form start converges in a few steps; the configured loss then refines it
         # (a redescending loss from a noisy start converges slowly, to a worse optimum).
         graph = gtsam.NonlinearFactorGraph()
         convex = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
-        frame_of_row: dict[int, int] = {}
-        readings: dict[int, TendonReading | None] = {}
-        k = -1
-        t_prev = math.nan
-        for row, f in enumerate(frames_of(recording)):
-            if not f.valid:
-                continue
-            k += 1
-            frame_of_row[row] = k
-            dt = None if k == 0 else max(f.t - t_prev, 1e-6)
-            R_W_imu = cal.world_orientations(R_all[row])
-            reading = self._tendon_reading(f)
-            readings[row] = reading
-            graph.push_back(self._frame_factors(k, dt, R_W_imu, tendons=reading))
+        m = len(task.t)
+        for j in range(m):
+            k = task.k0 + j
+            dt = None if j == 0 else max(float(task.t[j] - task.t[j - 1]), 1e-6)
+            warm = bool(np.all(np.isfinite(task.q0[j])) and np.all(np.isfinite(task.d0[j])))
+            start = None
+            if j == 0 and not task.at_start:
+                start = (
+                    task.q0[j].reshape(n, 2).copy() if warm else np.zeros((n, 2)),
+                    task.d0[j].copy() if warm else np.zeros(n),
+                )
+            reading = task.readings[j]
+            graph.push_back(
+                self._frame_factors(k, dt, task.R_W_imu[j], tendons=reading, start=start)
+            )
             if self.params.robust != "huber":
                 convex.push_back(
-                    self._frame_factors(k, dt, R_W_imu, robust="huber", tendons=reading)
+                    self._frame_factors(
+                        k, dt, task.R_W_imu[j], robust="huber", tendons=reading, start=start
+                    )
                 )
             v = self._initial_values(state, k)
-            if np.all(np.isfinite(q0[row])) and np.all(np.isfinite(d0[row])):
+            if warm:
                 for i in range(n):
-                    v.update(F.q_key(i, k), q0[row, 2 * i : 2 * i + 2].copy())
-                    v.update(F.drift_key(i, k), float(d0[row, i]))
+                    v.update(F.q_key(i, k), task.q0[j, 2 * i : 2 * i + 2].copy())
+                    v.update(F.drift_key(i, k), float(task.d0[j, i]))
             values.insert(v)
-            t_prev = f.t
         if self.params.robust != "huber":
             values = gauss_newton(convex, values, self.params.batch_max_iterations)
         result = gauss_newton(graph, values, self.params.batch_max_iterations)
-        marg = gtsam.Marginals(graph, result) if self.params.std else None
-        rows = []
-        for row, f in enumerate(frames_of(recording)):
-            if row not in frame_of_row:
-                rows.append(self._invalid(f.t).row())
-                continue
-            kk = frame_of_row[row]
-            q, drift = self._read(result, kk)
-            cov = None
+        a, b = task.keep
+        marg = gtsam.Marginals(graph, result) if self.params.std and m else None
+        q = np.empty((b - a, n, 2))
+        drift = np.empty((b - a, n))
+        q_std = np.full((b - a, n, 2), np.nan)
+        d_std = np.full((b - a, n), np.nan)
+        tors = np.empty((b - a, n)) if self._torsion else None
+        for j in range(a, b):
+            kk = task.k0 + j
+            q[j - a], drift[j - a] = self._read(result, kk)
+            if tors is not None:
+                tors[j - a] = self._read_torsion(result, kk)
             if marg is not None:
-                cov = {key: marg.marginalCovariance(key) for key in self._frame_keys(kk)}
-            tors = self._read_torsion(result, kk)
-            # the same length filter and tip as step(), frame by frame
-            est = self._finish(self._estimate(f.t, q, drift, cov, kk, tors), readings[row])
-            rows.append(est.row())
-        if frame_of_row:
-            kk = max(frame_of_row.values())
-            q, drift = self._read(result, kk)
-            self._state = GraphState(
-                kk,
-                t_prev,
-                _subset(result, self._frame_keys(kk)),
-                (),
-                q,
-                drift,
-                self._state.smoother,
-                torsion=self._read_torsion(result, kk),
-            )
-        return pd.DataFrame(rows)
+                for i in range(n):
+                    q_std[j - a, i] = np.sqrt(np.diag(marg.marginalCovariance(F.q_key(i, kk))))
+                    d_std[j - a, i] = math.sqrt(marg.marginalCovariance(F.drift_key(i, kk))[0, 0])
+        velocity = None
+        if self._const_velocity() and b > a:
+            kk = task.k0 + b - 1
+            velocity = np.array([result.atVector(F.velocity_key(i, kk)) for i in range(n)])
+        return ChunkResult(q, drift, q_std, d_std, tors, velocity)
+
+
+#: ``map_chunks(fn, tasks) -> list`` of :meth:`SmootherEstimator.run`.
+ChunkMapper = Callable[[Callable[[Any], Any], list[Any]], list[Any]]
+
+
+@dataclass(frozen=True, eq=False)
+class ChunkTask:
+    """One chunk of the smoother's batch mode: plain arrays, picklable (a Dask task).
+
+    Attributes
+    ----------
+    params : SmootherParams
+    calibration : Calibration
+    k0 : int
+        Index of its first frame among the recording's valid frames (the variables' keys).
+    t : ndarray, shape (m,)
+        Its frames' times, s.
+    R_W_imu : ndarray, shape (m, n, 3, 3)
+        Calibrated drifting orientations, W.
+    readings : tuple of TendonReading or None
+        What each frame's tendons say.
+    q0 : ndarray, shape (m, 2 n)
+        Closed-form warm start of q, rad (NaN where it has none).
+    d0 : ndarray, shape (m, n)
+        ... of the drift, rad.
+    at_start : bool
+        Its first frame is the recording's first (the calibration priors); else the wide
+        priors on the warm start (``chunk_prior_deg``).
+    keep : tuple of int
+        The frames it reports, ``[a, b)`` of its own.
+    """
+
+    params: SmootherParams
+    calibration: Calibration
+    k0: int
+    t: Array
+    R_W_imu: Array
+    readings: tuple[TendonReading | None, ...]
+    q0: Array
+    d0: Array
+    at_start: bool
+    keep: tuple[int, int]
+
+
+@dataclass(frozen=True, eq=False)
+class ChunkResult:
+    """A chunk's kept frames: q (m, n, 2), drift (m, n), their stds (same shapes; NaN without
+    ``std``), all rad; torsion (m, n), rad, or None; the last frame's velocity (n, 2), rad/s,
+    with ``motion=constant-velocity``, else None."""
+
+    q: Array
+    drift: Array
+    q_std: Array
+    drift_std: Array
+    torsion: Array | None
+    velocity: Array | None
+
+
+def solve_chunk(task: ChunkTask) -> ChunkResult:
+    """Solve one chunk (module-level, so Dask workers can run it).
+
+    Parameters
+    ----------
+    task : ChunkTask
+
+    Returns
+    -------
+    ChunkResult
+    """
+    est = SmootherEstimator(task.params)
+    est.reset(task.calibration)
+    return est._solve(task)
+
+
+def chunk_plan(
+    t: Array, chunk: float, overlap: float, straight_until: float = -math.inf
+) -> list[tuple[int, int, int, int]]:
+    """Split frames into overlapping chunks.
+
+    Parameters
+    ----------
+    t : ndarray, shape (m,)
+        Times of the valid frames, s, increasing.
+    chunk : float
+        Length of each chunk's kept part, s (0: one piece). The span is cut into
+        ``round(span / chunk)`` equal parts: fewer than 2, one piece.
+    overlap : float
+        Frames solved with a chunk on each side of its kept part, s.
+    straight_until : float
+        End of the calibration window, s: no cut falls inside it (the first chunk keeps the
+        whole window, solved with the calibration priors).
+
+    Returns
+    -------
+    list of tuple
+        ``(lo, hi, a, b)`` per chunk: solve frames ``[lo, hi)``, keep ``[a, b)``; the kept parts
+        tile ``[0, m)`` in order.
+    """
+    m = len(t)
+    span = float(t[-1] - t[0]) if m else 0.0
+    pieces = int(round(span / chunk)) if chunk > 0 else 1
+    if pieces < 2:
+        return [(0, m, 0, m)]
+    edges = t[0] + span * np.arange(1, pieces) / pieces
+    cuts = np.unique(np.searchsorted(t, edges[edges > straight_until]))
+    bounds = [0, *(int(c) for c in cuts if 0 < c < m), m]
+    plan = []
+    for a, b in zip(bounds[:-1], bounds[1:], strict=False):
+        lo = 0 if a == 0 else int(np.searchsorted(t, t[a] - overlap, side="left"))
+        hi = m if b == m else int(np.searchsorted(t, t[b - 1] + overlap, side="right"))
+        plan.append((lo, hi, a, b))
+    return plan
 
 
 def gauss_newton(
