@@ -157,3 +157,18 @@ def test_compare_through_dask_equals_serial(rec_dir, tmp_path):
     a = pd.read_csv(tmp_path / "a" / "summary.csv").drop(columns=["us_per_frame"])
     b = pd.read_csv(tmp_path / "b" / "summary.csv").drop(columns=["us_per_frame"])
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_reprocess_smoother_chunks_on_dask_equal_serial(rec_dir, tmp_path, capsys):
+    """The smoother's chunks on two local Dask worker processes (the tasks pickled): the same
+    estimate CSV as solved here; --workers on another estimator is refused in one line."""
+    argv = ["reprocess", str(rec_dir), "--estimator", "smoother", "--quiet"]
+    argv += ["--param", "batch=1", "--param", "chunk=4", "--param", "overlap=1"]
+    here, there = tmp_path / "here.csv", tmp_path / "there.csv"
+    assert main([*argv, "--out", str(here), "--workers", "1"]) == 0
+    assert main([*argv, "--out", str(there), "--workers", "2"]) == 0
+    pd.testing.assert_frame_equal(pd.read_csv(here), pd.read_csv(there), check_exact=True)
+    capsys.readouterr()
+    bad = ["reprocess", str(rec_dir), "--estimator", "closed-form", "--out", str(here)]
+    assert main([*bad, "--workers", "2", "--force"]) == 2
+    assert "only the smoother's batch mode" in capsys.readouterr().err

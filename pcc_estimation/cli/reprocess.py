@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import time
+from functools import partial
+from typing import Any
 
 import pandas as pd
 
+from ..argtypes import int_at_least
 from ..estimators import ESTIMATORS
 from ..progress import Progress
 from ..recording import Recording
 from .common import (
+    CliError,
     _check_output,
     _describe_mounting,
     _estimator,
@@ -53,6 +58,19 @@ def add_parser(sub) -> argparse.ArgumentParser:
     r.add_argument(
         "--mocap-base", action="store_true", help="take R_W_0 from mc_base in the straight window"
     )
+    r.add_argument(
+        "--workers",
+        type=int_at_least(1),
+        metavar="N",
+        help="smoother with batch=1: solve its chunks (chunk=, overlap=) on N local Dask worker "
+        "processes (default: one per core; 1: here, one after the other; without Dask "
+        "installed, here, with a note)",
+    )
+    r.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="... or on this Dask scheduler, e.g. tcp://host:8786 (needs the dask extra)",
+    )
     add_calibration_method(r)
     add_common(r)
     add_force(r)
@@ -74,10 +92,11 @@ def run(args: argparse.Namespace) -> int:
             print(line)
     _report_tendon_notes(cal)
     _report_twist_mismatch(rec, cal)
+    extra = _chunk_mapper(args, est)
     label = f"pcc reprocess: {args.estimator} on {args.recording}"
     with Progress(label, len(rec), enabled=not args.quiet) as progress:
         t0 = time.perf_counter()
-        df = est.run(rec, cal, progress=progress)
+        df = est.run(rec, cal, progress=progress, **extra)
         dt = time.perf_counter() - t0
     atomic_to_csv(df, out, index=False)
     _report_diagnostics(df, rec)
@@ -86,6 +105,33 @@ def run(args: argparse.Namespace) -> int:
         f"({1e6 * dt / max(len(rec), 1):.1f} us/frame)"
     )
     return 0
+
+
+def _chunk_mapper(args: argparse.Namespace, est: Any) -> dict[str, Any]:
+    """``run``'s ``map_chunks`` for the smoother's chunked batch mode (Dask workers: local
+    processes, or ``--scheduler``), as keyword arguments; none for any other estimator."""
+    chunked = getattr(est.params, "batch", False) and hasattr(est.params, "chunk")
+    if not chunked:
+        if args.workers or args.scheduler:
+            raise CliError(
+                "--workers/--scheduler: only the smoother's batch mode (--param batch=1) "
+                "runs in parallel"
+            )
+        return {}
+    if args.workers == 1 and not args.scheduler:
+        return {}
+    if args.scheduler is None and importlib.util.find_spec("distributed") is None:
+        if args.workers:
+            raise CliError("--workers: Dask is not installed: pip install 'pcc-estimation[dask]'")
+        print(
+            "pcc: note: Dask is not installed (pip install 'pcc-estimation[dask]'): the "
+            "smoother's chunks are solved here, one after the other",
+            file=sys.stderr,
+        )
+        return {}
+    from ..sweep import run_tasks
+
+    return {"map_chunks": partial(run_tasks, scheduler=args.scheduler, workers=args.workers)}
 
 
 def _report_diagnostics(df: pd.DataFrame, rec: Recording) -> None:
