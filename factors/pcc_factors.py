@@ -370,6 +370,104 @@ def _frame_error_batched(
     return e.reshape(-1)
 
 
+def frame_orientation_errors(
+    R_measured: Array,
+    R_W_0: Array,
+    imu_s: Array,
+    R_mount: Array,
+    torsion_axes: Array | None,
+    q: Array,
+    theta: Array,
+    tau: Array | None,
+    jacobians: bool = True,
+) -> tuple[Array, Array | None, Array | None, Array | None]:
+    """:func:`frame_orientation_error` of K frames at once, vectorised over frames and IMUs.
+
+    The batch mode of the smoother evaluates every frame factor of a chunk at each
+    linearisation; one numpy pass over all of them replaces K Python callbacks of ~100 us
+    (their caches are filled from it, see :func:`prime_frame_caches`). The same algebra as
+    :func:`_frame_error_batched` with a leading frame axis: equal to the IMU-by-IMU form to
+    rounding.
+
+    Parameters
+    ----------
+    R_measured : ndarray, shape (K, n, 3, 3)
+        Calibrated drifting readings.
+    R_W_0 : ndarray, shape (3, 3)
+    imu_s : ndarray, shape (n,)
+    R_mount : ndarray, shape (n, 3, 3)
+    torsion_axes : ndarray, shape (n, 3), or None
+        ``a_i = R_mount_i^T e_z``; None without torsion variables.
+    q : ndarray, shape (K, n, 2)
+        rad.
+    theta : ndarray, shape (K, n)
+        Drift, rad.
+    tau : ndarray, shape (K, n), or None
+        Torsion, rad (with ``torsion_axes``).
+    jacobians : bool
+        Also the Jacobians.
+
+    Returns
+    -------
+    e : ndarray, shape (K, 3 n)
+        rad; rows ``3 i : 3 i + 3`` belong to IMU i+1.
+    Hq, Hd, Ht : ndarray or None
+        Per frame and key, the (3 n, 2) block of each ``q_j`` (K, n, 3 n, 2), the (3 n, 1)
+        block of each ``theta_i`` and of each ``tau_i`` (K, n, 3 n, 1); None without
+        ``jacobians`` (Ht also without torsion).
+    """
+    R_meas = np.asarray(R_measured, dtype=float)
+    K, n = R_meas.shape[:2]
+    s = np.asarray(imu_s, dtype=float)
+    mount = np.broadcast_to(np.asarray(R_mount, dtype=float), (K, n, 3, 3))
+    if torsion_axes is not None:
+        mount = _rot_z(np.asarray(tau, dtype=float).reshape(-1)).reshape(K, n, 3, 3) @ mount
+    w = np.zeros((K, 2 * n, 3))
+    w[:, :n, 0], w[:, :n, 1] = -q[:, :, 1], q[:, :, 0]
+    w[:, n:] = s[None, :, None] * w[:, :n]
+    Kw = _skew(w)
+    KK = Kw @ Kw
+    sinc, cosc, jr, _ = _coefficients(np.einsum("kij,kij->ki", w, w))
+    R = _I3 + sinc[..., None, None] * Kw + cosc[..., None, None] * KK
+    C = np.empty((K, n, 3, 3))
+    C[:, 0] = _I3
+    for i in range(1, n):
+        C[:, i] = C[:, i - 1] @ R[:, i - 1]
+    T = R[:, n:] @ mount
+    R_hat = _rot_z(np.asarray(theta, dtype=float).reshape(-1)).reshape(K, n, 3, 3) @ (
+        R_W_0 @ (C @ T)
+    )
+    R_hat_t = np.swapaxes(R_hat, -1, -2)
+    e = _log((R_hat_t @ R_meas).reshape(-1, 3, 3)).reshape(K, n, 3)
+    if not jacobians:
+        return e.reshape(K, 3 * n), None, None, None
+    Ke = _skew(e)
+    jl = _coefficients(np.einsum("kij,kij->ki", e, e))[3]
+    M = -(_I3 - 0.5 * Ke + jl[..., None, None] * (Ke @ Ke))
+    Jr = _I3 - cosc[..., None, None] * Kw + jr[..., None, None] * KK
+    A = M @ np.swapaxes(C @ T, -1, -2)
+    C_next = np.empty((K, n, 3, 3))
+    C_next[:, : n - 1] = C[:, 1:]
+    C_next[:, n - 1] = C[:, n - 1] @ R[:, n - 1]
+    G = C_next @ Jr[:, :n] @ B_BEND
+    blocks = np.einsum("kiab,kjbc->kijac", A, G)
+    blocks *= np.tril(np.ones((n, n)), -1)[None, :, :, None, None]
+    idx = np.arange(n)
+    blocks[:, idx, idx] = (M @ np.swapaxes(mount, -1, -2) @ Jr[:, n:] @ B_BEND) * s[
+        None, :, None, None
+    ]
+    Hq = np.ascontiguousarray(np.transpose(blocks, (0, 2, 1, 3, 4)).reshape(K, n, 3 * n, 2))
+    rows = 3 * idx[:, None] + np.arange(3)
+    Hd = np.zeros((K, n, 3 * n, 1))
+    Hd[:, idx[:, None], rows, 0] = np.einsum("kiab,kib->kia", M, R_hat_t[..., 2])
+    Ht = None
+    if torsion_axes is not None:
+        axes = np.asarray(torsion_axes, dtype=float)
+        Ht = np.zeros((K, n, 3 * n, 1))
+        Ht[:, idx[:, None], rows, 0] = np.einsum("kiab,ib->kia", M, axes)
+    return e.reshape(K, 3 * n), Hq, Hd, Ht
+
+
 def _rot_z(angle: Array) -> Array:
     """``Exp(angle_i e_z)`` of each angle (m,), rad -> (m, 3, 3)."""
     c, sn = np.cos(angle), np.sin(angle)
@@ -386,6 +484,7 @@ def frame_orientation_factor(
     R_mount: Array,
     sigmas: Array,
     torsion: bool = False,
+    cache: dict | None = None,
 ) -> gtsam.CustomFactor:
     """:func:`frame_orientation_error` of frame k.
 
@@ -402,6 +501,10 @@ def frame_orientation_factor(
         Orientation noise per IMU (per axis), rad.
     torsion : bool
         Also connect the frame's torsion variables ``tau_i`` (:func:`torsion_key`).
+    cache : dict, optional
+        The factor's cache (see :func:`frame_orientation_error`; default: its own, empty), for
+        a caller that fills it ahead of gtsam's calls (:func:`prime_frame_caches`) or shares it
+        between factors with the same readings.
     """
     n = len(imu_s)
     keys = [q_key(i, k) for i in range(n)] + [drift_key(i, k) for i in range(n)]
@@ -417,7 +520,7 @@ def frame_orientation_factor(
         np.asarray(imu_s, dtype=float).reshape(n).copy(),
         mount,
         axes,
-        cache={},
+        cache={} if cache is None else cache,
     )
     noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(np.asarray(sigmas, dtype=float), 3))
     return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), fn)
@@ -569,3 +672,63 @@ def prior_factors(
             )
         )
     return out
+
+
+def prime_frame_caches(
+    caches: list[dict],
+    values: gtsam.Values,
+    k0: int,
+    R_measured: Array,
+    R_W_0: Array,
+    imu_s: Array,
+    R_mount: Array,
+    torsion: bool,
+    jacobians: bool,
+) -> None:
+    """Fill the caches of the frame factors of frames ``k0 .. k0 + K - 1`` at ``values`` from
+    one vectorised pass (:func:`frame_orientation_errors`).
+
+    gtsam then finds every frame factor's answer in its cache (the variables read back and
+    compared, bit for bit, so a factor asked at other values computes as before): one numpy
+    pass instead of K Python computations per linearisation or error evaluation.
+
+    Parameters
+    ----------
+    caches : list of dict
+        The caches bound to the factors (:func:`frame_orientation_factor`), in frame order.
+    values : gtsam.Values
+        Where gtsam will evaluate next.
+    k0 : int
+        Frame of the first cache.
+    R_measured : ndarray, shape (K, n, 3, 3)
+        The factors' readings.
+    R_W_0, imu_s, R_mount, torsion
+        As :func:`frame_orientation_factor`.
+    jacobians : bool
+        For a linearisation (residuals and Jacobians); else residuals only (an error).
+    """
+    K, n = len(caches), len(imu_s)
+    ks = range(k0, k0 + K)
+    q = np.array([[values.atVector(q_key(i, k)) for i in range(n)] for k in ks]).reshape(K, n, 2)
+    theta = np.array([[values.atDouble(drift_key(i, k)) for i in range(n)] for k in ks])
+    theta = theta.reshape(K, n)
+    mount = np.ascontiguousarray(np.asarray(R_mount, dtype=float).reshape(n, 3, 3))
+    tau = axes = None
+    if torsion:
+        tau = np.array([[values.atDouble(torsion_key(i, k)) for i in range(n)] for k in ks])
+        tau = tau.reshape(K, n)
+        axes = np.ascontiguousarray(mount[:, 2, :])
+    e, Hq, Hd, Ht = frame_orientation_errors(
+        R_measured, R_W_0, imu_s, mount, axes, q, theta, tau, jacobians
+    )
+    # the callback's key order: q_1..q_n (x, y each), theta_1..theta_n, tau_1..tau_n
+    at = np.concatenate([q.reshape(K, 2 * n), theta] + ([tau] if torsion else []), axis=1)
+    for j, cache in enumerate(caches):
+        cache.clear()
+        cache["at"] = tuple(at[j].tolist())
+        cache["e"] = e[j]
+        if jacobians:
+            H = [*Hq[j], *Hd[j]]
+            if torsion:
+                H += [*Ht[j]]
+            cache["H"] = H

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -204,6 +205,7 @@ class _FactorGraphBase(Estimator):
         tendons: TendonReading | None = None,
         torsion_var: Array | None = None,
         start: tuple[Array, Array] | None = None,
+        cache: dict | None = None,
     ) -> gtsam.NonlinearFactorGraph:
         """IMU factors of frame k, and motion factors from k-1 (or priors when ``dt`` is None).
 
@@ -213,7 +215,8 @@ class _FactorGraphBase(Estimator):
         the adapted torsion level (default: the fixed one). ``start`` (q (n, 2), drift (n,),
         rad), with ``dt`` None: frame k is not the calibration but the first of a chunk in
         the middle of a recording; its priors are centred there, ``chunk_prior_deg`` wide, and
-        the torsion's is its stationary std."""
+        the torsion's is its stationary std. ``cache``: the frame factor's
+        (:func:`pcc_estimation.factors.prime_frame_caches` fills it)."""
         cal = self.calibration
         p = self.params
         n = cal.n
@@ -228,7 +231,14 @@ class _FactorGraphBase(Estimator):
                     g.add(gtsam.PriorFactorVector(F.q_key(i, k), tendons.q[i].copy(), noise))
         g.add(
             F.frame_orientation_factor(
-                k, R_W_imu, cal.R_W_0, cal.imu_s, cal.R_mount, self._sigma, self._torsion
+                k,
+                R_W_imu,
+                cal.R_W_0,
+                cal.imu_s,
+                cal.R_mount,
+                self._sigma,
+                self._torsion,
+                cache=cache,
             )
         )
         if self._torsion:
@@ -668,6 +678,9 @@ class SmootherEstimator(_FactorGraphBase):
         convex = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         m = len(task.t)
+        # one cache per frame factor, shared by its copies in both graphs, filled ahead of each
+        # linearisation and error by one vectorised pass over the chunk (prime below)
+        caches: list[dict] = [{} for _ in range(m)]
         for j in range(m):
             k = task.k0 + j
             dt = None if j == 0 else max(float(task.t[j] - task.t[j - 1]), 1e-6)
@@ -679,13 +692,22 @@ class SmootherEstimator(_FactorGraphBase):
                     task.d0[j].copy() if warm else np.zeros(n),
                 )
             reading = task.readings[j]
+            cache = caches[j]
             graph.push_back(
-                self._frame_factors(k, dt, task.R_W_imu[j], tendons=reading, start=start)
+                self._frame_factors(
+                    k, dt, task.R_W_imu[j], tendons=reading, start=start, cache=cache
+                )
             )
             if self.params.robust != "huber":
                 convex.push_back(
                     self._frame_factors(
-                        k, dt, task.R_W_imu[j], robust="huber", tendons=reading, start=start
+                        k,
+                        dt,
+                        task.R_W_imu[j],
+                        robust="huber",
+                        tendons=reading,
+                        start=start,
+                        cache=cache,
                     )
                 )
             v = self._initial_values(state, k)
@@ -694,11 +716,28 @@ class SmootherEstimator(_FactorGraphBase):
                     v.update(F.q_key(i, k), task.q0[j, 2 * i : 2 * i + 2].copy())
                     v.update(F.drift_key(i, k), float(task.d0[j, i]))
             values.insert(v)
+        cal = self.calibration
+        prime = partial(
+            F.prime_frame_caches,
+            caches,
+            k0=task.k0,
+            R_measured=task.R_W_imu,
+            R_W_0=cal.R_W_0,
+            imu_s=cal.imu_s,
+            R_mount=cal.R_mount,
+            torsion=self._torsion,
+        )
+        if m == 0:
+            prime = None
+        iters = self.params.batch_max_iterations
         if self.params.robust != "huber":
-            values = gauss_newton(convex, values, self.params.batch_max_iterations)
-        result = gauss_newton(graph, values, self.params.batch_max_iterations)
+            values = gauss_newton(convex, values, iters, prime=prime)
+        result = gauss_newton(graph, values, iters, prime=prime)
         a, b = task.keep
-        marg = gtsam.Marginals(graph, result) if self.params.std and m else None
+        marg = None
+        if self.params.std and m:
+            prime(result, jacobians=True)
+            marg = gtsam.Marginals(graph, result)
         q = np.empty((b - a, n, 2))
         drift = np.empty((b - a, n))
         q_std = np.full((b - a, n, 2), np.nan)
@@ -838,20 +877,29 @@ def gauss_newton(
     values: gtsam.Values,
     max_iterations: int = 20,
     rel_tol: float = 1e-4,
+    prime: Callable[..., None] | None = None,
 ) -> gtsam.Values:
     """Gauss-Newton with step halving, driven from Python.
 
     gtsam's own optimizers hand their internal ``Values`` to every Python ``CustomFactor``
     callback, and the binding copies it each time (measured: ~0.1 us per variable per callback,
     so a whole-recording graph spends minutes copying). Linearising from Python passes our own
-    ``Values`` by reference instead; the linear solves stay in gtsam.
+    ``Values`` by reference instead; the linear solves stay in gtsam. ``prime(values,
+    jacobians=bool)``, where given, is called before each linearisation (True) and error (False)
+    at ``values`` (the smoother fills its factors' caches there).
     """
+    if prime is not None:
+        prime(values, jacobians=False)
     error = graph.error(values)
     for _ in range(max_iterations):
+        if prime is not None:
+            prime(values, jacobians=True)
         delta = graph.linearize(values).optimize()
         step = 1.0
         while True:
             trial = values.retract(delta if step == 1.0 else _scaled(delta, step))
+            if prime is not None:
+                prime(trial, jacobians=False)
             trial_error = graph.error(trial)
             if trial_error <= error or step < 1e-3:
                 break
