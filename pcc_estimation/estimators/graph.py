@@ -206,6 +206,7 @@ class _FactorGraphBase(Estimator):
         torsion_var: Array | None = None,
         start: tuple[Array, Array] | None = None,
         cache: dict | None = None,
+        drift_walk: bool = True,
     ) -> gtsam.NonlinearFactorGraph:
         """IMU factors of frame k, and motion factors from k-1 (or priors when ``dt`` is None).
 
@@ -216,7 +217,9 @@ class _FactorGraphBase(Estimator):
         rad), with ``dt`` None: frame k is not the calibration but the first of a chunk in
         the middle of a recording; its priors are centred there, ``chunk_prior_deg`` wide, and
         the torsion's is its stationary std. ``cache``: the frame factor's
-        (:func:`pcc_estimation.factors.prime_frame_caches` fills it)."""
+        (:func:`pcc_estimation.factors.prime_frame_caches` fills it). ``drift_walk`` False
+        leaves out the drift walk (:meth:`_drift_walks`: the batch mode's two graphs share the
+        rest)."""
         cal = self.calibration
         p = self.params
         n = cal.n
@@ -289,11 +292,21 @@ class _FactorGraphBase(Estimator):
                 )
             else:
                 g.add(F.q_random_walk_factor(i, k, q_noise))
-            g.add(
-                F.drift_random_walk_factor(
-                    i, k, math.radians(p.drift_walk_deg) * sq, robust or p.robust, p.robust_k
+            if drift_walk:
+                g.add(
+                    F.drift_random_walk_factor(
+                        i, k, math.radians(p.drift_walk_deg) * sq, robust or p.robust, p.robust_k
+                    )
                 )
-            )
+        return g
+
+    def _drift_walks(self, k: int, dt: float, robust: str) -> gtsam.NonlinearFactorGraph:
+        """The drift walks from frame k-1 to k (``dt`` s) with the loss ``robust``."""
+        p = self.params
+        sigma = math.radians(p.drift_walk_deg) * math.sqrt(max(dt, 1e-9))
+        g = gtsam.NonlinearFactorGraph()
+        for i in range(self.calibration.n):
+            g.add(F.drift_random_walk_factor(i, k, sigma, robust, p.robust_k))
         return g
 
     def _initial_values(self, state: GraphState, k: int) -> gtsam.Values:
@@ -670,7 +683,6 @@ class SmootherEstimator(_FactorGraphBase):
         """One chunk's batch solve: its frames' graph, a convex (Huber) pass, the configured
         loss, and the marginals of the kept frames."""
         n = self.calibration.n
-        state = self._state
         # The same graph twice but for the drift walk's loss: a convex (Huber) pass from the
         # noisy closed-form start converges in a few steps; the configured loss then refines it
         # (a redescending loss from a noisy start converges slowly, to a worse optimum).
@@ -681,6 +693,11 @@ class SmootherEstimator(_FactorGraphBase):
         # one cache per frame factor, shared by its copies in both graphs, filled ahead of each
         # linearisation and error by one vectorised pass over the chunk (prime below)
         caches: list[dict] = [{} for _ in range(m)]
+        two_pass = self.params.robust != "huber"
+        cv = self._const_velocity()
+        # frame after frame: the chain's natural elimination order (banded, no fill-in beyond
+        # a frame's neighbours), found once instead of by COLAMD at every solve
+        ordering = gtsam.Ordering()
         for j in range(m):
             k = task.k0 + j
             dt = None if j == 0 else max(float(task.t[j] - task.t[j - 1]), 1e-6)
@@ -691,31 +708,35 @@ class SmootherEstimator(_FactorGraphBase):
                     task.q0[j].reshape(n, 2).copy() if warm else np.zeros((n, 2)),
                     task.d0[j].copy() if warm else np.zeros(n),
                 )
-            reading = task.readings[j]
-            cache = caches[j]
-            graph.push_back(
-                self._frame_factors(
-                    k, dt, task.R_W_imu[j], tendons=reading, start=start, cache=cache
-                )
+            common = self._frame_factors(
+                k,
+                dt,
+                task.R_W_imu[j],
+                tendons=task.readings[j],
+                start=start,
+                cache=caches[j],
+                drift_walk=False,
             )
-            if self.params.robust != "huber":
-                convex.push_back(
-                    self._frame_factors(
-                        k,
-                        dt,
-                        task.R_W_imu[j],
-                        robust="huber",
-                        tendons=reading,
-                        start=start,
-                        cache=cache,
-                    )
+            graph.push_back(common)
+            if dt is not None:
+                graph.push_back(self._drift_walks(k, dt, self.params.robust))
+            if two_pass:
+                convex.push_back(common)
+                if dt is not None:
+                    convex.push_back(self._drift_walks(k, dt, "huber"))
+            # the warm start (else the calibration's straight, drift-free state)
+            for i in range(n):
+                values.insert(
+                    F.q_key(i, k), task.q0[j, 2 * i : 2 * i + 2].copy() if warm else np.zeros(2)
                 )
-            v = self._initial_values(state, k)
-            if warm:
-                for i in range(n):
-                    v.update(F.q_key(i, k), task.q0[j, 2 * i : 2 * i + 2].copy())
-                    v.update(F.drift_key(i, k), float(task.d0[j, i]))
-            values.insert(v)
+            for i in range(n):
+                values.insert(F.drift_key(i, k), float(task.d0[j, i]) if warm else 0.0)
+            for i in range(n if self._torsion else 0):
+                values.insert(F.torsion_key(i, k), 0.0)
+            for i in range(n if cv else 0):
+                values.insert(F.velocity_key(i, k), np.zeros(2))
+            for key in self._frame_keys(k):
+                ordering.push_back(key)
         cal = self.calibration
         prime = partial(
             F.prime_frame_caches,
@@ -730,9 +751,9 @@ class SmootherEstimator(_FactorGraphBase):
         if m == 0:
             prime = None
         iters = self.params.batch_max_iterations
-        if self.params.robust != "huber":
-            values = gauss_newton(convex, values, iters, prime=prime)
-        result = gauss_newton(graph, values, iters, prime=prime)
+        if two_pass:
+            values = gauss_newton(convex, values, iters, prime=prime, ordering=ordering)
+        result = gauss_newton(graph, values, iters, prime=prime, ordering=ordering)
         a, b = task.keep
         marg = None
         if self.params.std and m:
@@ -878,6 +899,7 @@ def gauss_newton(
     max_iterations: int = 20,
     rel_tol: float = 1e-4,
     prime: Callable[..., None] | None = None,
+    ordering: gtsam.Ordering | None = None,
 ) -> gtsam.Values:
     """Gauss-Newton with step halving, driven from Python.
 
@@ -886,7 +908,8 @@ def gauss_newton(
     so a whole-recording graph spends minutes copying). Linearising from Python passes our own
     ``Values`` by reference instead; the linear solves stay in gtsam. ``prime(values,
     jacobians=bool)``, where given, is called before each linearisation (True) and error (False)
-    at ``values`` (the smoother fills its factors' caches there).
+    at ``values`` (the smoother fills its factors' caches there). ``ordering``: the
+    elimination order of the linear solves (default: gtsam's COLAMD at each).
     """
     if prime is not None:
         prime(values, jacobians=False)
@@ -894,7 +917,8 @@ def gauss_newton(
     for _ in range(max_iterations):
         if prime is not None:
             prime(values, jacobians=True)
-        delta = graph.linearize(values).optimize()
+        linear = graph.linearize(values)
+        delta = linear.optimize() if ordering is None else linear.optimize(ordering)
         step = 1.0
         while True:
             trial = values.retract(delta if step == 1.0 else _scaled(delta, step))
