@@ -90,3 +90,6 @@ TOL_RRD_SCALAR = 1e-12
 #: difference of q and drift in units of the one-piece std (the overlap's readings decide the
 #: chunk's start, not exactly the same as the whole past; issue 17).
 TOL_CHUNK_STD = 0.25
+#: The smoother's batch graph solved as a banded problem in numpy against the same graph on
+#: gtsam (other elimination, Cholesky of the normal equations; measured 3e-15).
+TOL_BANDED = 1e-12

@@ -359,3 +359,50 @@ def test_frame_factor_batched_equals_loop(rng, n):
     np.testing.assert_allclose(e2, e1, atol=TOL_FRAME_FACTOR)
     for a, b in zip(H1, H2, strict=True):
         np.testing.assert_allclose(b, a, atol=TOL_FRAME_FACTOR)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5])
+def test_frame_factors_over_frames_equal_the_callback(rng, n):
+    """The frame factor vectorised over frames (the smoother's batch mode) against gtsam's own
+    linearisation of each frame's factor, q = 0 exactly in one frame; and caches primed from it
+    give gtsam the same linearisation as computing it."""
+    frames = 4
+    q, R0, s, mount = _case(rng, n)
+    qs = np.array([q * (f / 2) for f in range(frames)])  # frame 0: q = 0
+    theta = rng.uniform(-1, 1, (frames, n))
+    tau = rng.uniform(-0.2, 0.2, (frames, n))
+    R_meas = np.array(
+        [
+            [
+                k.exp_so3(rng.normal(scale=0.1, size=3)) @ R
+                for R in k.imu_orientations(qf, R0, s, mount)
+            ]
+            for qf in qs
+        ]
+    )
+    sig = np.full(n, 0.01)
+    e, Hq, Hd, Ht = F.frame_orientation_errors(
+        R_meas, R0, s, mount, mount[:, 2, :].copy(), qs, theta, tau
+    )
+    v = gtsam.Values()
+    for f in range(frames):
+        for i in range(n):
+            v.insert(F.q_key(i, f), qs[f, i].copy())
+            v.insert(F.drift_key(i, f), float(theta[f, i]))
+            v.insert(F.torsion_key(i, f), float(tau[f, i]))
+    caches = [{} for _ in range(frames)]
+    F.prime_frame_caches(caches, v, 0, R_meas, R0, s, mount, True, True)
+    for f in range(frames):
+        plain = F.frame_orientation_factor(f, R_meas[f], R0, s, mount, sig, torsion=True)
+        primed = F.frame_orientation_factor(f, R_meas[f], R0, s, mount, sig, True, caches[f])
+        np.testing.assert_allclose(e[f], plain.unwhitenedError(v), atol=TOL_FRAME_FACTOR)
+        A_plain, b_plain = plain.linearize(v).jacobian()
+        A_primed, b_primed = primed.linearize(v).jacobian()
+        np.testing.assert_allclose(A_primed, A_plain, atol=TOL_FRAME_FACTOR / 0.01)
+        np.testing.assert_allclose(b_primed, b_plain, atol=TOL_FRAME_FACTOR / 0.01)
+        H = np.concatenate([*Hq[f], *Hd[f], *Ht[f]], axis=1) / 0.01
+        np.testing.assert_allclose(H, A_plain, atol=TOL_FRAME_FACTOR / 0.01)
+    # gtsam takes the primed answer: a marked cache shows through
+    caches[0]["e"] = caches[0]["e"] + 1.0
+    primed = F.frame_orientation_factor(0, R_meas[0], R0, s, mount, sig, True, caches[0])
+    np.testing.assert_array_equal(primed.unwhitenedError(v), e[0] + 1.0)

@@ -16,7 +16,7 @@ from pcc_estimation.estimators import make_estimator
 from pcc_estimation.estimators.graph import chunk_plan
 from pcc_estimation.simulate import SCENARIOS, simulate_recording
 
-from .conftest import TOL_CHUNK_STD, TOL_EXACT
+from .conftest import TOL_BANDED, TOL_CHUNK_STD, TOL_EXACT
 from .synth import make_recording
 
 # 40 s at 20 Hz in 4 chunks of 10 s, 5 s of overlap (the defaults are 300 s and 30 s; the test
@@ -140,3 +140,26 @@ def test_dask_equals_serial_chunked(dynamic):
         )
     pd.testing.assert_frame_equal(on_dask, serial, check_exact=True)
     assert math.isclose(est.state.t, 24.0)
+
+
+@pytest.mark.parametrize(
+    ("scenario", "params"),
+    [
+        ("extensible-arm", {}),  # tendon priors (Huber pairs) and the length filter
+        ("seed-dynamic", {"motion": "constant-velocity", "robust": "none"}),
+        ("seed-dynamic", {"torsion_deg": 0, "chunk": 4.0, "overlap": 1.0}),  # wide priors
+    ],
+)
+def test_banded_solve_equals_the_gtsam_graph(monkeypatch, scenario, params):
+    """The numpy banded solve against the same factors as a gtsam graph (its Gauss-Newton,
+    linear solves and Marginals): rounding only."""
+    from pcc_estimation.estimators.graph import SmootherEstimator
+
+    sc = replace(SCENARIOS[scenario], duration=10.0, raw=False, mocap=False)
+    rec = simulate_recording(sc)
+    cal = calibrate(rec)
+    banded = make_estimator("smoother", batch=1, **params).run(rec, cal)
+    monkeypatch.setattr(SmootherEstimator, "_solve", SmootherEstimator._solve_graph)
+    graph = make_estimator("smoother", batch=1, **params).run(rec, cal)
+    assert list(banded.columns) == list(graph.columns)
+    np.testing.assert_allclose(banded.to_numpy(), graph.to_numpy(), rtol=0, atol=TOL_BANDED)

@@ -30,8 +30,9 @@ from ..errors import UsageError
 from ..progress import Progress
 from ..recording import Recording
 from ._lazy import LazyModule
+from .banded import LOSS_CAUCHY, LOSS_GAUSS, LOSS_HUBER, BandedProblem, FrameFactors, Terms
 from .base import Estimate, Estimator, frames_of
-from .lengths import TendonReading
+from .lengths import TendonReading, update_lengths
 from .noise import ImuModelParams, adapt_torsion_var
 from .params import param
 
@@ -624,38 +625,61 @@ class SmootherEstimator(_FactorGraphBase):
         results: list[ChunkResult],
     ) -> pd.DataFrame:
         """The chunks' kept frames as the estimate table (one row per input frame, invalid
-        frames NaN); the state left as after the last valid frame."""
+        frames NaN, the columns of :meth:`Estimate.row`); the state left as after the last
+        valid frame. Column by column: the tip in one batch, only the tendons' length filter
+        (:meth:`_finish`'s, with its state) frame by frame."""
         n = self.calibration.n
-        q = np.concatenate([r.q for r in results]) if results else np.zeros((0, n, 2))
-        drift = np.concatenate([r.drift for r in results]) if results else np.zeros((0, n))
-        q_std = np.concatenate([r.q_std for r in results]) if results else q
-        d_std = np.concatenate([r.drift_std for r in results]) if results else drift
-        tors = None
-        if self._torsion:
-            tors = np.concatenate([r.torsion for r in results]) if results else drift
-        frame_of_row = {int(row): j for j, row in enumerate(rows_v)}
-        rows = []
-        for row, f in enumerate(frames_of(recording)):
-            j = frame_of_row.get(row)
-            if j is None:
-                rows.append(self._invalid(f.t).row())
-                continue
-            est = Estimate(
-                f.t,
-                q[j],
-                drift[j],
-                None,
-                q_std=q_std[j],
-                drift_std=d_std[j],
-                diagnostics={}
-                if tors is None
-                else {schema.imu_diagnostic(i + 1, "torsion"): float(tors[j, i]) for i in range(n)},
-            )
-            # the same length filter and tip as step(), frame by frame
-            rows.append(self._finish(est, readings[j]).row())
-        if len(rows_v):
+        V = len(rows_v)
+
+        def cat(name: str, shape: tuple[int, ...]) -> Array:
+            parts = [getattr(r, name) for r in results]
+            return np.concatenate(parts) if parts else np.zeros((0, *shape))
+
+        q, drift = cat("q", (n, 2)), cat("drift", (n,))
+        q_std, d_std = cat("q_std", (n, 2)), cat("drift_std", (n,))
+        tors = cat("torsion", (n,)) if self._torsion else None
+        lengths = None
+        if self._lengths is not None:
+            cal = self.calibration
+            lengths = np.empty((V, n))
+            t_v = recording.t[rows_v]
+            for j in range(V):
+                if readings[j] is not None:
+                    self._lengths = update_lengths(
+                        self._lengths,
+                        float(t_v[j]),
+                        readings[j],
+                        q[j],
+                        cal.tendons,
+                        self.params,
+                        self.filters_lengths,
+                    )
+                lengths[j] = self._lengths.L
+        tip = self.tip(q, lengths) if V else np.zeros((0, 3))
+        F_all = len(recording)
+        cols: dict[str, Array] = {schema.T: recording.t.astype(float)}
+
+        def put(names: list[str], values: Array) -> None:
+            for c, name in enumerate(names):
+                col = np.full(F_all, np.nan)
+                col[rows_v] = values[:, c]
+                cols[name] = col
+
+        put([c for i in range(n) for c in schema.est_q(i + 1)], q.reshape(V, 2 * n))
+        put([schema.est_drift(i + 1) for i in range(n)], drift)
+        put(list(schema.TIP), tip)
+        put([c for i in range(n) for c in schema.est_q_std(i + 1)], q_std.reshape(V, 2 * n))
+        put([schema.est_drift_std(i + 1) for i in range(n)], d_std)
+        if lengths is not None:
+            put([schema.est_length(i + 1) for i in range(n)], lengths)
+        if tors is not None:
+            put([schema.imu_diagnostic(i + 1, "torsion") for i in range(n)], tors)
+        valid = np.zeros(F_all)
+        valid[rows_v] = 1.0
+        cols[schema.VALID] = valid
+        if V:
             last = results[-1]
-            kk = len(rows_v) - 1
+            kk = V - 1
             values = gtsam.Values()
             for i in range(n):
                 values.insert(F.q_key(i, kk), q[kk, i].copy())
@@ -677,11 +701,137 @@ class SmootherEstimator(_FactorGraphBase):
                 self._state.smoother,
                 torsion=None if tors is None else tors[kk].copy(),
             )
-        return pd.DataFrame(rows)
+        return pd.DataFrame(cols)
 
     def _solve(self, task: ChunkTask) -> ChunkResult:
-        """One chunk's batch solve: its frames' graph, a convex (Huber) pass, the configured
-        loss, and the marginals of the kept frames."""
+        """One chunk's batch solve as a banded problem in numpy (:mod:`.banded`): the same
+        factors, passes and steps as the gtsam graph of :meth:`_solve_graph` (tested equal to
+        rounding), without a Python callback per factor."""
+        n = self.calibration.n
+        p = self.params
+        m = len(task.t)
+        a, b = task.keep
+        lay = _Layout(n, self._const_velocity(), self._torsion)
+        if m == 0:
+            return _chunk_result(lay, np.zeros((0, lay.D)), None, self._torsion)
+        x = np.zeros((m, lay.D))
+        warm = np.all(np.isfinite(task.q0), axis=1) & np.all(np.isfinite(task.d0), axis=1)
+        x[np.ix_(warm, lay.q)] = task.q0[warm]
+        x[np.ix_(warm, lay.d)] = task.d0[warm]
+        two_pass = p.robust != "huber"
+        if two_pass:
+            x = self._banded(task, lay, "huber").gauss_newton(x, p.batch_max_iterations)
+        problem = self._banded(task, lay, p.robust)
+        x = problem.gauss_newton(x, p.batch_max_iterations)
+        cov = problem.marginals(x)[a:b] if p.std else None
+        return _chunk_result(lay, x[a:b], cov, self._torsion)
+
+    def _banded(self, task: ChunkTask, lay: _Layout, robust: str) -> BandedProblem:
+        """The chunk's graph (the factors of :meth:`_frame_factors`, frame after frame) as a
+        :class:`~.banded.BandedProblem`, with the drift walk's loss ``robust``."""
+        cal = self.calibration
+        p = self.params
+        n, D = lay.n, lay.D
+        m = len(task.t)
+        terms = _TermList()
+        # first frame: the calibration's priors, or a chunk's wide ones on its warm start
+        q_sigma = math.radians(p.prior_q_sigma_deg)
+        d_sigma = math.radians(p.prior_drift_sigma_deg)
+        v_sigma = p.prior_velocity_sigma
+        q_mean, d_mean = np.zeros(2 * n), np.zeros(n)
+        sigma0 = math.radians(p.prior_drift_sigma_deg)
+        t_sigma = self._torsion_sigma if self._torsion else None
+        if not task.at_start:
+            wide = math.radians(p.chunk_prior_deg)
+            q_sigma, d_sigma, v_sigma = max(q_sigma, wide), max(d_sigma, wide), max(v_sigma, wide)
+            if np.all(np.isfinite(task.q0[0])) and np.all(np.isfinite(task.d0[0])):
+                q_mean, d_mean = task.q0[0].copy(), task.d0[0].copy()
+        terms.unary(lay.q, q_mean, q_sigma)
+        terms.unary(lay.d, d_mean, d_sigma)
+        if lay.cv:
+            terms.unary(lay.v, np.zeros(2 * n), v_sigma)
+        if self._torsion:
+            s0 = np.minimum(sigma0, t_sigma) if task.at_start else t_sigma
+            terms.unary(lay.t, np.zeros(n), s0)
+        # tendon priors: q_i ~ the tendons' q, Huber(1.345) on the pair
+        if p.tendon_q_sigma_deg > 0 and any(r is not None for r in task.readings):
+            nan = np.full((n, 2), np.nan)
+            tq = np.array([nan if r is None else r.q for r in task.readings]).reshape(m, n, 2)
+            tv = np.array([nan[:, 0] if r is None else r.q_var for r in task.readings])
+            jj, ii = np.nonzero(np.all(np.isfinite(tq), axis=2))
+            if len(jj):
+                terms.add(
+                    [jj[:, None] * D + lay.q.reshape(n, 2)[ii]],
+                    [1.0],
+                    tq[jj, ii],
+                    np.repeat(np.sqrt(tv.reshape(m, n)[jj, ii]), 2),
+                    loss=LOSS_HUBER,
+                    k=1.345,
+                    group_size=2,
+                )
+        if m > 1:
+            dt = np.maximum(np.diff(task.t.astype(float)), 1e-6)
+            sq = np.sqrt(np.maximum(dt, 1e-9))
+            prev = np.arange(m - 1)[:, None] * D
+            cur = prev + D
+            q_sig = np.repeat(p.q_walk * sq, 2 * n)
+            if lay.cv:
+                # q^k - q^{k-1} - dt v^{k-1}, and the velocity's walk
+                terms.add(
+                    [prev + lay.q, prev + lay.v, cur + lay.q],
+                    [-1.0, -np.repeat(dt, 2 * n), 1.0],
+                    0.0,
+                    q_sig,
+                )
+                terms.add(
+                    [prev + lay.v, cur + lay.v],
+                    [-1.0, 1.0],
+                    0.0,
+                    np.repeat(p.velocity_walk * sq, 2 * n),
+                )
+            else:
+                terms.add([prev + lay.q, cur + lay.q], [-1.0, 1.0], 0.0, q_sig)
+            loss = {"huber": LOSS_HUBER, "cauchy": LOSS_CAUCHY, "none": LOSS_GAUSS}[robust]
+            terms.add(
+                [prev + lay.d, cur + lay.d],
+                [-1.0, 1.0],
+                0.0,
+                np.repeat(math.radians(p.drift_walk_deg) * sq, n),
+                loss=loss,
+                k=p.robust_k,
+            )
+            if self._torsion:
+                T = p.torsion_time
+                pull = t_sigma[None, :] * np.sqrt(2.0 * T / dt)[:, None]
+                step = t_sigma[None, :] * np.sqrt(2.0 * dt / T)[:, None]
+                terms.add([cur + lay.t], [1.0], 0.0, pull.reshape(-1))
+                terms.add([prev + lay.t, cur + lay.t], [-1.0, 1.0], 0.0, step.reshape(-1))
+        mount = np.ascontiguousarray(np.asarray(cal.R_mount, dtype=float).reshape(n, 3, 3))
+        axes = np.ascontiguousarray(mount[:, 2, :]) if self._torsion else None
+        R_meas, R_W_0, imu_s = task.R_W_imu, cal.R_W_0, np.asarray(cal.imu_s, dtype=float)
+
+        def residual(x: Array, jacobians: bool) -> tuple[Array, Array | None]:
+            tau = x[:, lay.t] if self._torsion else None
+            q = x[:, lay.q].reshape(-1, n, 2)
+            e, Hq, Hd, Ht = F.frame_orientation_errors(
+                R_meas, R_W_0, imu_s, mount, axes, q, x[:, lay.d], tau, jacobians
+            )
+            if not jacobians:
+                return e, None
+            J = np.zeros((len(x), 3 * n, D))
+            J[:, :, lay.q] = np.transpose(Hq, (0, 2, 1, 3)).reshape(len(x), 3 * n, 2 * n)
+            J[:, :, lay.d] = np.transpose(Hd[..., 0], (0, 2, 1))
+            if self._torsion:
+                J[:, :, lay.t] = np.transpose(Ht[..., 0], (0, 2, 1))
+            return e, J
+
+        frames = FrameFactors(residual, np.repeat(np.asarray(self._sigma, dtype=float), 3))
+        return BandedProblem(m, D, frames, terms.build())
+
+    def _solve_graph(self, task: ChunkTask) -> ChunkResult:
+        """One chunk's batch solve on gtsam (the reference of :meth:`_solve`): its frames'
+        graph, a convex (Huber) pass, the configured loss, and the marginals of the kept
+        frames."""
         n = self.calibration.n
         # The same graph twice but for the drift walk's loss: a convex (Huber) pass from the
         # noisy closed-form start converges in a few steps; the configured loss then refines it
@@ -950,3 +1100,96 @@ def _subset(values: gtsam.Values, keys: list[int]) -> gtsam.Values:
         else:
             out.insert(key, values.atVector(key))
     return out
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where a frame's variables sit in its row of the banded problem (``_frame_keys``'s
+    order): q_1..q_n (x, y each), the drifts, the velocities (constant velocity), the
+    torsions."""
+
+    n: int
+    cv: bool
+    torsion: bool
+
+    @property
+    def D(self) -> int:
+        return 3 * self.n + (2 * self.n if self.cv else 0) + (self.n if self.torsion else 0)
+
+    @property
+    def q(self) -> NDArray[np.int_]:
+        return np.arange(2 * self.n)
+
+    @property
+    def d(self) -> NDArray[np.int_]:
+        return 2 * self.n + np.arange(self.n)
+
+    @property
+    def v(self) -> NDArray[np.int_]:
+        return 3 * self.n + np.arange(2 * self.n)
+
+    @property
+    def t(self) -> NDArray[np.int_]:
+        return 3 * self.n + (2 * self.n if self.cv else 0) + np.arange(self.n)
+
+
+class _TermList:
+    """Collects :class:`~.banded.Terms` factor by factor (vectorised over frames)."""
+
+    def __init__(self) -> None:
+        self._parts: list[tuple] = []
+        self._groups = 0
+
+    def add(
+        self,
+        idx: list,
+        c: list,
+        mu: Any,
+        sigma: Any,
+        loss: int = LOSS_GAUSS,
+        k: float = 1.0,
+        group_size: int = 1,
+    ) -> None:
+        """Residuals ``sum_p c_p x[idx_p] - mu``, each index array the same shape (flattened
+        alike; coefficients and ``mu``, ``sigma`` broadcast to it). ``group_size``: that many
+        consecutive residuals share one robust loss (a vector factor's), else one each."""
+        idx_a = [np.asarray(i).reshape(-1) for i in idx]
+        T = len(idx_a[0])
+        I3 = np.zeros((T, 3), dtype=int)
+        C3 = np.zeros((T, 3))
+        for p, (i, cp) in enumerate(zip(idx_a, c, strict=True)):
+            I3[:, p] = i
+            C3[:, p] = np.broadcast_to(np.asarray(cp, dtype=float).reshape(-1), (T,))
+        # unused places repeat the first variable (coefficient 0): every pair stays in the band
+        I3[:, len(idx_a) :] = I3[:, :1]
+        mu_a = np.broadcast_to(np.asarray(mu, dtype=float).reshape(-1), (T,))
+        sig_a = np.broadcast_to(np.asarray(sigma, dtype=float).reshape(-1), (T,))
+        G = T // group_size
+        group = self._groups + np.arange(T) // group_size
+        self._groups += G
+        self._parts.append((I3, C3, mu_a, sig_a, group, np.full(G, loss), np.full(G, float(k))))
+
+    def unary(self, idx: Any, mu: Any, sigma: Any, **kw: Any) -> None:
+        """Priors ``x[idx] ~ N(mu, sigma^2)`` (with ``loss`` etc. as :meth:`add`)."""
+        self.add([idx], [1.0], mu, sigma, **kw)
+
+    def build(self) -> Terms:
+        parts = list(zip(*self._parts, strict=True))
+        return Terms(*(np.concatenate(x) for x in parts))
+
+
+def _chunk_result(lay: _Layout, x: Array, cov: Array | None, torsion: bool) -> ChunkResult:
+    """A chunk's kept frames from the banded solution ``x`` (m, D) and covariance blocks."""
+    m, n = len(x), lay.n
+    q = x[:, lay.q].reshape(m, n, 2).copy()
+    drift = x[:, lay.d].copy()
+    if cov is None:
+        q_std = np.full((m, n, 2), np.nan)
+        d_std = np.full((m, n), np.nan)
+    else:
+        diag = np.diagonal(cov, axis1=1, axis2=2)
+        q_std = np.sqrt(diag[:, lay.q]).reshape(m, n, 2)
+        d_std = np.sqrt(diag[:, lay.d])
+    tors = x[:, lay.t].copy() if torsion else None
+    velocity = x[-1, lay.v].reshape(n, 2).copy() if lay.cv and m else None
+    return ChunkResult(q, drift, q_std, d_std, tors, velocity)
