@@ -14,6 +14,7 @@ import sys
 import tempfile
 import time
 from dataclasses import replace
+from functools import partial
 
 import numpy as np
 import pandas as pd
@@ -131,6 +132,7 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
             )
     rows += _graph_rows(quick)
     if not quick:
+        rows += _long_batch_rows(rec, label)
         rows += segment_rows()
     with tempfile.TemporaryDirectory() as tmp:
         path = write_recording(os.path.join(tmp, "rec"), rec.meta, rec.frames)
@@ -269,17 +271,44 @@ def _graph_rows(quick: bool) -> list[dict[str, object]]:
                 )
     minutes = 0.5 if quick else 10.0
     rec = simulate_recording(_scenario(60.0 * minutes))
-    est = make_estimator("smoother", batch=True)
-    t0 = time.perf_counter()
-    est.run(rec)
-    rows.append(
-        {
-            "measurement": f"smoother batch, {minutes:g} min at 20 Hz",
-            "value": time.perf_counter() - t0,
-            "unit": "s",
-            "note": "whole-recording smoothing with std",
-        }
-    )
+    for what, params in (("one piece", {"chunk": 0}), ("chunks, here", {})):
+        est = make_estimator("smoother", batch=True, **params)
+        t0 = time.perf_counter()
+        est.run(rec)
+        rows.append(
+            {
+                "measurement": f"smoother batch, {minutes:g} min at 20 Hz, {what}",
+                "value": time.perf_counter() - t0,
+                "unit": "s",
+                "note": "whole-recording smoothing with std",
+            }
+        )
+    return rows
+
+
+def _long_batch_rows(rec: Recording, label: str, workers: int = 2) -> list[dict[str, object]]:
+    """The smoother's batch mode on the long recording: its chunks here, one after the other,
+    and on ``workers`` local Dask worker processes (the cluster's start and stop counted, as in
+    ``pcc reprocess``), s."""
+    from .sweep import run_tasks
+
+    cal = calibrate(rec)
+    rows: list[dict[str, object]] = []
+    for what, mapper in (
+        ("chunks, here", None),
+        (f"chunks, {workers} local Dask workers", partial(run_tasks, workers=workers)),
+    ):
+        est = make_estimator("smoother", batch=True)
+        t0 = time.perf_counter()
+        est.run(rec, cal, map_chunks=mapper)
+        rows.append(
+            {
+                "measurement": f"smoother batch, {label}, {what}",
+                "value": time.perf_counter() - t0,
+                "unit": "s",
+                "note": f"chunk {est.params.chunk:g} s, overlap {est.params.overlap:g} s",
+            }
+        )
     return rows
 
 

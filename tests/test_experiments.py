@@ -192,3 +192,12 @@ def test_smoother_latency_table(capsys) -> None:
     assert script.main(["--rate", "50", "--seconds", "4", "--skip", "0.5", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
     assert "| cpu |" in out and "batch steps" in out and "catch-up" in out
+
+
+def test_smoother_chunks_table(capsys) -> None:
+    """The chunked smoother's table on 30 s in 3 chunks, without Dask (tested elsewhere)."""
+    script = _load("smoother_chunks")
+    argv = ["--minutes", "0.5", "--workers", "0", "--param", "chunk=10", "--param", "overlap=3"]
+    assert script.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "| 0.5 min (601 frames) | one piece |" in out and "| chunks, here |" in out

@@ -589,7 +589,16 @@ class SmootherEstimator(_FactorGraphBase):
                 readings.append(self._tendon_reading(f))
         rows_v = np.array(valid_rows, dtype=int)
         t = recording.t[rows_v].astype(float)
-        R_W = np.array([cal.world_orientations(R_all[row]) for row in rows_v]).reshape(-1, n, 3, 3)
+        R_W = cal.world_orientations(R_all[rows_v]).reshape(-1, n, 3, 3)
+        # what the tendons say about q, stacked (NaN where a frame or segment has nothing): the
+        # tasks stay plain arrays, a few bytes per frame, whatever runs them
+        tendon_q = tendon_var = None
+        if any(r is not None for r in readings):
+            tendon_q = np.full((len(rows_v), n, 2), np.nan)
+            tendon_var = np.full((len(rows_v), n), np.nan)
+            for j, r in enumerate(readings):
+                if r is not None:
+                    tendon_q[j], tendon_var[j] = r.q, r.q_var
         straight = recording.meta.calibration.straight_until
         plan = chunk_plan(t, self.params.chunk, self.params.overlap, straight)
         tasks = [
@@ -599,7 +608,8 @@ class SmootherEstimator(_FactorGraphBase):
                 lo,
                 t[lo:hi],
                 R_W[lo:hi],
-                tuple(readings[lo:hi]),
+                None if tendon_q is None else tendon_q[lo:hi],
+                None if tendon_var is None else tendon_var[lo:hi],
                 q0[rows_v[lo:hi]],
                 d0[rows_v[lo:hi]],
                 lo == 0,
@@ -754,10 +764,8 @@ class SmootherEstimator(_FactorGraphBase):
             s0 = np.minimum(sigma0, t_sigma) if task.at_start else t_sigma
             terms.unary(lay.t, np.zeros(n), s0)
         # tendon priors: q_i ~ the tendons' q, Huber(1.345) on the pair
-        if p.tendon_q_sigma_deg > 0 and any(r is not None for r in task.readings):
-            nan = np.full((n, 2), np.nan)
-            tq = np.array([nan if r is None else r.q for r in task.readings]).reshape(m, n, 2)
-            tv = np.array([nan[:, 0] if r is None else r.q_var for r in task.readings])
+        if p.tendon_q_sigma_deg > 0 and task.tendon_q is not None:
+            tq, tv = task.tendon_q, task.tendon_q_var
             jj, ii = np.nonzero(np.all(np.isfinite(tq), axis=2))
             if len(jj):
                 terms.add(
@@ -862,7 +870,9 @@ class SmootherEstimator(_FactorGraphBase):
                 k,
                 dt,
                 task.R_W_imu[j],
-                tendons=task.readings[j],
+                tendons=None
+                if task.tendon_q is None
+                else TendonReading(task.tendon_q[j], task.tendon_q_var[j], np.empty(0)),
                 start=start,
                 cache=caches[j],
                 drift_walk=False,
@@ -948,8 +958,11 @@ class ChunkTask:
         Its frames' times, s.
     R_W_imu : ndarray, shape (m, n, 3, 3)
         Calibrated drifting orientations, W.
-    readings : tuple of TendonReading or None
-        What each frame's tendons say.
+    tendon_q : ndarray, shape (m, n, 2), or None
+        The tendons' q of each frame and segment, rad (NaN where they say nothing; None
+        without tendons).
+    tendon_q_var : ndarray, shape (m, n), or None
+        Its variance per component, rad^2.
     q0 : ndarray, shape (m, 2 n)
         Closed-form warm start of q, rad (NaN where it has none).
     d0 : ndarray, shape (m, n)
@@ -966,7 +979,8 @@ class ChunkTask:
     k0: int
     t: Array
     R_W_imu: Array
-    readings: tuple[TendonReading | None, ...]
+    tendon_q: Array | None
+    tendon_q_var: Array | None
     q0: Array
     d0: Array
     at_start: bool
