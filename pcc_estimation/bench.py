@@ -1,5 +1,6 @@
 """Speed benchmarks behind ``pcc bench`` (2 segments, 20 Hz, simulated; the full run adds the
-step latency of each estimator at 2, 4 and 8 segments, 35 Hz).
+step latency of each estimator at 2, 4 and 8 segments, 35 Hz, and the smoother's batch mode on
+the 2.5 h recording, its chunks here and on two local Dask workers).
 
 Timings are wall-clock on whatever machine runs them; the README quotes one run.
 """

@@ -63,8 +63,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
         type=int_at_least(1),
         metavar="N",
         help="smoother with batch=1: solve its chunks (chunk=, overlap=) on N local Dask worker "
-        "processes (default: one per core; 1: here, one after the other; without Dask "
-        "installed, here, with a note)",
+        "processes (needs the dask extra). Default: here, one after the other, which on 2 "
+        "cores is the faster up to hours of data (a local cluster takes 5-7 s to start)",
     )
     r.add_argument(
         "--scheduler",
@@ -109,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _chunk_mapper(args: argparse.Namespace, est: Any) -> dict[str, Any]:
     """``run``'s ``map_chunks`` for the smoother's chunked batch mode (Dask workers: local
-    processes, or ``--scheduler``), as keyword arguments; none for any other estimator."""
+    processes, or ``--scheduler``), as keyword arguments; none to solve the chunks here (the
+    default, and ``--workers 1``) or for any other estimator."""
     chunked = getattr(est.params, "batch", False) and hasattr(est.params, "chunk")
     if not chunked:
         if args.workers or args.scheduler:
@@ -118,17 +119,11 @@ def _chunk_mapper(args: argparse.Namespace, est: Any) -> dict[str, Any]:
                 "runs in parallel"
             )
         return {}
-    if args.workers == 1 and not args.scheduler:
+    if not args.scheduler and (args.workers or 1) == 1:
         return {}
-    if args.scheduler is None and importlib.util.find_spec("distributed") is None:
-        if args.workers:
-            raise CliError("--workers: Dask is not installed: pip install 'pcc-estimation[dask]'")
-        print(
-            "pcc: note: Dask is not installed (pip install 'pcc-estimation[dask]'): the "
-            "smoother's chunks are solved here, one after the other",
-            file=sys.stderr,
-        )
-        return {}
+    if importlib.util.find_spec("distributed") is None:
+        option = "--scheduler" if args.scheduler else "--workers"
+        raise CliError(f"{option}: Dask is not installed: pip install 'pcc-estimation[dask]'")
     from ..sweep import run_tasks
 
     return {"map_chunks": partial(run_tasks, scheduler=args.scheduler, workers=args.workers)}
