@@ -153,21 +153,25 @@ class BandedProblem:
         cols = np.arange(m)[:, None] * D + b[None, :]
         ab[u + a - b, cols] += Hb[:, a, b]
         g += np.einsum("kra,kr->ka", Jw, bw).reshape(-1)
-        # the scalar residuals: every pair of their variables, into the upper triangle
+        # the scalar residuals: every pair of their variables, into the upper triangle, in one
+        # bincount (a pair of two distinct entries appears twice in A^T A's full matrix: its
+        # upper copy once; the same variable in both places of a pair is the diagonal, A_p A_q
+        # once per ordered pair)
         A, r = self.terms.linearize(x.reshape(-1))
         idx = self.terms.idx
+        g += np.bincount(idx.reshape(-1), (A * r[:, None]).reshape(-1), minlength=N)
+        flats, vals = [], []
         for p in range(3):
-            g += np.bincount(idx[:, p], A[:, p] * r, minlength=N)
             for q in range(p, 3):
-                lo = np.minimum(idx[:, p], idx[:, q])
-                hi = np.maximum(idx[:, p], idx[:, q])
                 v = A[:, p] * A[:, q]
-                # a pair of two distinct entries appears twice in A^T A's full matrix; its
-                # upper copy once here. The same variable in both (p == q or a repeated index)
-                # is the diagonal: A_p A_q once per ordered pair.
-                scale = np.where((p != q) & (lo == hi), 2.0, 1.0)
-                flat = (u + lo - hi) * N + hi
-                ab += np.bincount(flat, v * scale, minlength=(u + 1) * N).reshape(u + 1, N)
+                used = v != 0.0
+                lo = np.minimum(idx[used, p], idx[used, q])
+                hi = np.maximum(idx[used, p], idx[used, q])
+                flats.append((u + lo - hi) * N + hi)
+                vals.append(np.where((p != q) & (lo == hi), 2.0, 1.0) * v[used])
+        ab += np.bincount(
+            np.concatenate(flats), np.concatenate(vals), minlength=(u + 1) * N
+        ).reshape(u + 1, N)
         return ab, g
 
     def solve(self, x: Array) -> tuple[Array, Array]:

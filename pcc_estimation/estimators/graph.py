@@ -472,9 +472,12 @@ class SmootherEstimator(_FactorGraphBase):
 
     Live: each frame adds its IMU and motion factors; the estimate of the newest frame is
     reported with its marginal standard deviations (``*_std``). Offline with ``batch=True``
-    (``run`` only): one graph over the whole recording, solved with Levenberg-Marquardt, every
-    frame smoothed with the past and the future. Same model as :class:`GraphEstimator`
-    (torsion variables included).
+    (``run`` only): every frame smoothed with the past and the future, the whole recording's
+    graph solved by Gauss-Newton, on overlapping chunks of ``chunk`` s with ``overlap`` s on
+    each side (independent tasks: ``run(..., map_chunks=)`` runs them anywhere, e.g. on Dask),
+    each as a banded least-squares problem in numpy (:mod:`.banded`; equal to the gtsam graph
+    of :meth:`_solve_graph` to rounding). Same model as :class:`GraphEstimator` (torsion
+    variables included).
     """
 
     name = "smoother"
