@@ -106,10 +106,12 @@ class SmootherParams(GraphParams):
     # chunks is one piece. The defaults are long against the model's time constants: a
     # boundary's influence decays over the torsion's correlation time (torsion_time, 1 s) and the
     # drift's smoothing length (orientation sigma / (drift walk sqrt(rate)): ~0.5 s where the
-    # drift is observable, ~10 s at observability 0.05), so 30 s of overlap leaves the kept
-    # frames equal to the one-piece solve within a small fraction of their std (tested).
+    # drift is observable, ~10 s at observability 0.05), so six of the longest: 60 s of overlap
+    # leaves the kept frames within 0.011 of their std of the one-piece solve on 15 min of a
+    # horizontal base, the hardest layout (30 s: 0.25; seed-dynamic 0.09, three segments 0.003;
+    # a chunk costs (chunk + 2 overlap) / chunk of its share).
     chunk: float = param(300.0, "s", ge=0)
-    overlap: float = param(30.0, "s", ge=0)
+    overlap: float = param(60.0, "s", ge=0)
     # A chunk after the first does not start at calibration (straight, drift 0): its first frame
     # gets priors centred on the closed-form estimate of that frame, this wide (q and drift; the
     # torsion's is its stationary std), so the overlap's readings decide, not the prior.
