@@ -172,3 +172,18 @@ def test_reprocess_smoother_chunks_on_dask_equal_serial(rec_dir, tmp_path, capsy
     bad = ["reprocess", str(rec_dir), "--estimator", "closed-form", "--out", str(here)]
     assert main([*bad, "--workers", "2", "--force"]) == 2
     assert "only the smoother's batch mode" in capsys.readouterr().err
+
+
+def test_reprocess_workers_without_dask_names_the_extra(rec_dir, tmp_path, capsys, monkeypatch):
+    """--workers 2 where Dask is not installed: one line naming the extra, before any work."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "distributed" else real(name, *a),
+    )
+    argv = ["reprocess", str(rec_dir), "--estimator", "smoother", "--param", "batch=1"]
+    assert main([*argv, "--out", str(tmp_path / "e.csv"), "--workers", "2"]) == 2
+    assert "pip install 'pcc-estimation[dask]'" in capsys.readouterr().err
