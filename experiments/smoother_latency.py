@@ -1,16 +1,17 @@
 """Per-update latency of the fixed-lag smoother at 100 Hz (issue 17), as a table.
 
 Simulates ``seed-dynamic`` at ``--rate`` Hz (2 segments, lag 1 s by default), calibrates and
-times every ``step``: the median, p99 and max per-update latency over the frames after the first
-``--skip`` seconds of estimation (the window filling), in wall time and in this process's CPU
-time (the machine is shared: CPU time is what other processes disturb least), the number of
-updates in which gtsam's ISAM2 took a batch step (reordered and relinearised every factor of the
-window: the spikes) and the time of the calibration window's catch-up (its frames estimated late,
-as the live loop does). Each configuration runs ``--repeats`` times; the table shows the repeat
-with the lowest CPU p99.
+times every ``step``, once per window solver (``--solver``: the numpy window, gtsam's ISAM2):
+the median, p99 and max per-update latency over the frames after the first ``--skip`` seconds of
+estimation (the window filling), in wall time and in this process's CPU time (the machine is
+shared: CPU time is what other processes disturb least), for ISAM2 the number of updates in
+which it took a batch step (reordered and relinearised every factor of the window: its spikes),
+and the time of the calibration window's catch-up (its frames estimated late, as the live loop
+does). Each configuration runs ``--repeats`` times; the table shows the repeat with the lowest
+CPU p99. One BLAS thread, as the ``pcc`` command runs (:mod:`pcc_estimation.blas`).
 
     python experiments/smoother_latency.py --rate 100 --seconds 20 --repeats 3
-    python experiments/smoother_latency.py --param marginalize_every=1
+    python experiments/smoother_latency.py --solver isam2 --param marginalize_every=1
 """
 
 from __future__ import annotations
@@ -20,17 +21,21 @@ import os
 import time
 from dataclasses import replace
 
-import numpy as np
+from pcc_estimation.blas import single_blas_thread
 
-from pcc_estimation.calibration import calibrate
-from pcc_estimation.estimators import frames_of, make_estimator
-from pcc_estimation.recording import Recording
-from pcc_estimation.simulate import SCENARIOS, simulate_recording
+single_blas_thread()  # before numpy loads
+
+import numpy as np  # noqa: E402
+
+from pcc_estimation.calibration import calibrate  # noqa: E402
+from pcc_estimation.estimators import frames_of, make_estimator  # noqa: E402
+from pcc_estimation.recording import Recording  # noqa: E402
+from pcc_estimation.simulate import SCENARIOS, simulate_recording  # noqa: E402
 
 
 def latencies(rec: Recording, params: dict[str, str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame ``step`` wall and CPU times, s, (frames,) each, and whether ISAM2 took a batch
-    step in that frame's update (frames,) bool."""
+    step in that frame's update (frames,) bool (never, for the numpy window)."""
     est = make_estimator("smoother", **params)
     est.reset(calibrate(rec))
     wall, cpu = np.empty(len(rec)), np.empty(len(rec))
@@ -40,7 +45,7 @@ def latencies(rec: Recording, params: dict[str, str]) -> tuple[np.ndarray, np.nd
         est.step(f)
         wall[k], cpu[k] = time.perf_counter() - t0, time.process_time() - c0
         smoother = est.state.smoother
-        if smoother is not None:
+        if hasattr(smoother, "getISAM2Result"):
             batch[k] = smoother.getISAM2Result().getBatchReorderTriggered()
     return wall, cpu, batch
 
@@ -70,6 +75,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip", type=float, default=1.0, help="estimation time not counted, s")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument(
+        "--solver",
+        action="append",
+        choices=("window", "isam2"),
+        help="window solver(s) to time (repeatable; default: both)",
+    )
     args = ap.parse_args(argv)
     sc = replace(
         SCENARIOS["seed-dynamic"],
@@ -81,22 +92,25 @@ def main(argv: list[str] | None = None) -> int:
     )
     rec = simulate_recording(sc)
     params = dict(kv.split("=", 1) for kv in args.param)
-    runs = [summary(rec, *latencies(rec, params), args.skip) for _ in range(args.repeats)]
-    best = min(runs, key=lambda r: r["cpu p99"])
     print(
         f"smoother, {args.rate:g} Hz, {rec.n} segments, {len(rec)} frames, params "
         f"{params or 'default'}; best of {args.repeats} (load average {os.getloadavg()[0]:.1f})"
     )
-    print("| time | median | p99 | max |")
-    print("|---|---:|---:|---:|")
-    for name in ("wall", "cpu"):
-        cells = " | ".join(f"{best[f'{name} {s}']:.2f} ms" for s in ("median", "p99", "max"))
-        print(f"| {name} | {cells} |")
-    print(
-        f"batch steps (every factor relinearised): {best['batch steps']} of {best['updates']} "
-        f"updates; calibration window catch-up: {best['catch-up']:.0f} ms for "
-        f"{best['window frames']} frames"
-    )
+    print("| solver | time | median | p99 | max | batch steps | catch-up |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for solver in args.solver or ["window", "isam2"]:
+        p = {**params, "solver": solver}
+        runs = [summary(rec, *latencies(rec, p), args.skip) for _ in range(args.repeats)]
+        best = min(runs, key=lambda r: r["cpu p99"])
+        for name in ("wall", "cpu"):
+            cells = " | ".join(f"{best[f'{name} {s}']:.2f} ms" for s in ("median", "p99", "max"))
+            extra = (
+                f"{best['batch steps']} of {best['updates']} | {best['catch-up']:.0f} ms for "
+                f"{best['window frames']} frames"
+                if name == "wall"
+                else " | "
+            )
+            print(f"| {solver} | {name} | {cells} | {extra} |")
     return 0
 
 

@@ -306,68 +306,137 @@ def _frame_error_batched(
     values: gtsam.Values,
     H: list[Array] | None,
 ) -> Array:
-    """:func:`frame_orientation_error` vectorised over the IMUs (see there)."""
+    """:func:`frame_orientation_error` vectorised over the IMUs (:func:`frame_residuals` on
+    one frame)."""
     keys = this.keys()
-    R_meas = np.asarray(R_measured, dtype=float)
-    s = np.asarray(imu_s, dtype=float)
-    mount = np.asarray(R_mount, dtype=float)
-    n = len(s)
+    n = len(imu_s)
     q = np.array([values.atVector(keys[j]) for j in range(n)])
     theta = np.array([values.atDouble(keys[n + i]) for i in range(n)])
+    tau = None
     if torsion_axes is not None:
-        tau = np.array([values.atDouble(keys[2 * n + i]) for i in range(n)])
-        mount = _rot_z(tau) @ mount
-    # Rotation vectors of the whole segments (rows 0..n-1) and of IMU i's arc of segment i
-    # (rows n..2n-1): w = (-q_y, q_x, 0) scaled.
-    w = np.zeros((2 * n, 3))
-    w[:n, 0], w[:n, 1] = -q[:, 1], q[:, 0]
-    w[n:] = s[:, None] * w[:n]
-    K = _skew(w)
-    KK = K @ K
-    sinc, cosc, jr, _ = _coefficients(np.einsum("ij,ij->i", w, w))
-    R = _I3 + sinc[:, None, None] * K + cosc[:, None, None] * KK
-    # C[i] = R(q_1) ... R(q_i) (0-based: the first i whole segments), C[0] = I
-    C = np.empty((n, 3, 3))
-    C[0] = _I3
-    for i in range(1, n):
-        C[i] = C[i - 1] @ R[i - 1]
-    T = R[n:] @ mount
-    R_hat = _rot_z(theta) @ (R_W_0 @ (C @ T))
-    R_hat_t = np.swapaxes(R_hat, 1, 2)
-    e = _log(R_hat_t @ R_meas)
+        tau = np.array([[values.atDouble(keys[2 * n + i]) for i in range(n)]])
+    e, jac = frame_residuals(
+        np.asarray(R_measured, dtype=float)[None],
+        R_W_0,
+        np.asarray(imu_s, dtype=float),
+        np.asarray(R_mount, dtype=float),
+        None if torsion_axes is None else np.asarray(torsion_axes, dtype=float),
+        q[None],
+        theta[None],
+        tau,
+        H is not None,
+    )
     if H is None:
         return e.reshape(-1)
-    # R_hat(x + d) = R_hat Exp(J_body d), so e(x + d) = e - J_l^{-1}(e) J_body d.
-    Ke = _skew(e)
-    M = -(_I3 - 0.5 * Ke + _coefficients(np.einsum("ij,ij->i", e, e))[3][:, None, None] * (Ke @ Ke))
-    Jr = _I3 - cosc[:, None, None] * K + jr[:, None, None] * KK  # (2n, 3, 3)
-    # blocks[i, j] = d e_i / d q_j, (3, 2): zero above the diagonal (IMU i sees q_1..q_i)
-    A = M @ np.swapaxes(C @ T, 1, 2)  # M_i T_i^T C_i^T
-    C_next = np.empty((n, 3, 3))  # C_{j+1}
-    C_next[: n - 1] = C[1:]
-    C_next[n - 1] = C[n - 1] @ R[n - 1]
-    G = C_next @ Jr[:n] @ B_BEND  # (n, 3, 2)
-    blocks = np.einsum("iab,jbc->ijac", A, G)
-    blocks *= np.tril(np.ones((n, n)), -1)[:, :, None, None]
-    diag = (M @ np.swapaxes(mount, 1, 2) @ Jr[n:] @ B_BEND) * s[:, None, None]
+    blocks, jd, jt = jac
     idx = np.arange(n)
-    blocks[idx, idx] = diag
     # (IMU i, key j, 3, 2) -> per key j, the (3 n, 2) column block
-    Hq = np.ascontiguousarray(np.transpose(blocks, (1, 0, 2, 3)).reshape(n, 3 * n, 2))
+    Hq = np.ascontiguousarray(np.transpose(blocks[0], (1, 0, 2, 3)).reshape(n, 3 * n, 2))
     Hd = np.zeros((n, 3 * n, 1))
-    Hd[idx[:, None], 3 * idx[:, None] + np.arange(3), 0] = np.einsum(
-        "iab,ib->ia", M, R_hat_t[:, :, 2]
-    )
+    Hd[idx[:, None], 3 * idx[:, None] + np.arange(3), 0] = jd[0]
     for j in range(n):
         H[j] = Hq[j]
         H[n + j] = Hd[j]
-    if torsion_axes is not None:
-        axes = np.asarray(torsion_axes, dtype=float)
+    if jt is not None:
         Ht = np.zeros((n, 3 * n, 1))
-        Ht[idx[:, None], 3 * idx[:, None] + np.arange(3), 0] = np.einsum("iab,ib->ia", M, axes)
+        Ht[idx[:, None], 3 * idx[:, None] + np.arange(3), 0] = jt[0]
         for j in range(n):
             H[2 * n + j] = Ht[j]
     return e.reshape(-1)
+
+
+def frame_residuals(
+    R_measured: Array,
+    R_W_0: Array,
+    imu_s: Array,
+    R_mount: Array,
+    torsion_axes: Array | None,
+    q: Array,
+    theta: Array,
+    tau: Array | None,
+    jacobians: bool = True,
+) -> tuple[Array, tuple[Array, Array, Array | None] | None]:
+    """The frame factor's residuals (:func:`frame_orientation_error`) of K frames at once.
+
+    The batch form of the factor's maths, vectorised over frames and IMUs: the gtsam factor
+    calls it on one frame; the smoother's window solver
+    (:mod:`pcc_estimation.estimators.window`) on its whole window in one pass.
+
+    Parameters
+    ----------
+    R_measured : ndarray, shape (K, n, 3, 3)
+        Calibrated drifting readings.
+    R_W_0 : ndarray, shape (3, 3)
+        Base orientation.
+    imu_s : ndarray, shape (n,)
+        Arc fractions.
+    R_mount : ndarray, shape (n, 3, 3)
+        Board mountings.
+    torsion_axes : ndarray, shape (n, 3), or None
+        ``a_i = R_mount_i^T e_z``; None without torsion variables.
+    q : ndarray, shape (K, n, 2)
+        rad.
+    theta : ndarray, shape (K, n)
+        Drift angles, rad.
+    tau : ndarray, shape (K, n), or None
+        Torsion angles, rad (None without torsion variables).
+    jacobians : bool
+        Also return the Jacobians.
+
+    Returns
+    -------
+    e : ndarray, shape (K, n, 3)
+        rad; ``e[k, i]`` belongs to IMU i+1 in frame k.
+    jacobians : tuple or None
+        ``(d e_i / d q_j (K, n, n, 3, 2), zero for j > i; d e_i / d theta_i (K, n, 3);
+        d e_i / d tau_i (K, n, 3) or None)``.
+    """
+    nk, n = q.shape[:2]
+    s = imu_s
+    mount = np.broadcast_to(R_mount, (nk, n, 3, 3))
+    if tau is not None:
+        mount = _rot_z(tau.reshape(-1)).reshape(nk, n, 3, 3) @ R_mount
+    # Rotation vectors of the whole segments (0..n-1) and of IMU i's arc of segment i
+    # (n..2n-1): w = (-q_y, q_x, 0) scaled.
+    w = np.zeros((nk, 2 * n, 3))
+    w[:, :n, 0], w[:, :n, 1] = -q[..., 1], q[..., 0]
+    w[:, n:] = s[:, None] * w[:, :n]
+    K = _skew(w)
+    KK = K @ K
+    sinc, cosc, jr, _ = _coefficients(np.einsum("...j,...j->...", w, w))
+    R = _I3 + sinc[..., None, None] * K + cosc[..., None, None] * KK
+    # C[:, i] = R(q_1) ... R(q_i) (0-based: the first i whole segments), C[:, 0] = I
+    C = np.empty((nk, n, 3, 3))
+    C[:, 0] = _I3
+    for i in range(1, n):
+        C[:, i] = C[:, i - 1] @ R[:, i - 1]
+    T = R[:, n:] @ mount
+    R_hat = _rot_z(theta.reshape(-1)).reshape(nk, n, 3, 3) @ (R_W_0 @ (C @ T))
+    R_hat_t = np.swapaxes(R_hat, -1, -2)
+    e = _log((R_hat_t @ R_measured).reshape(-1, 3, 3)).reshape(nk, n, 3)
+    if not jacobians:
+        return e, None
+    # R_hat(x + d) = R_hat Exp(J_body d), so e(x + d) = e - J_l^{-1}(e) J_body d.
+    Ke = _skew(e)
+    jl = _coefficients(np.einsum("...j,...j->...", e, e))[3]
+    M = -(_I3 - 0.5 * Ke + jl[..., None, None] * (Ke @ Ke))
+    Jr = _I3 - cosc[..., None, None] * K + jr[..., None, None] * KK  # (K, 2n, 3, 3)
+    # blocks[:, i, j] = d e_i / d q_j, (3, 2): zero above the diagonal (IMU i sees q_1..q_i)
+    A = M @ np.swapaxes(C @ T, -1, -2)  # M_i T_i^T C_i^T
+    C_next = np.empty((nk, n, 3, 3))  # C_{j+1}
+    C_next[:, : n - 1] = C[:, 1:]
+    C_next[:, n - 1] = C[:, n - 1] @ R[:, n - 1]
+    G = C_next @ Jr[:, :n] @ B_BEND  # (K, n, 3, 2)
+    blocks = np.einsum("kiab,kjbc->kijac", A, G)
+    blocks *= np.tril(np.ones((n, n)), -1)[:, :, None, None]
+    diag = (M @ np.swapaxes(mount, -1, -2) @ Jr[:, n:] @ B_BEND) * s[:, None, None]
+    idx = np.arange(n)
+    blocks[:, idx, idx] = diag
+    jd = np.einsum("kiab,kib->kia", M, R_hat_t[..., :, 2])
+    jt = None
+    if torsion_axes is not None:
+        jt = np.einsum("kiab,ib->kia", M, torsion_axes)
+    return e, (blocks, jd, jt)
 
 
 def _rot_z(angle: Array) -> Array:

@@ -44,13 +44,18 @@ def _scenario(duration: float) -> Scenario:
 
 
 def _latency(
-    name: str, rec: Recording, frames: int, batch_steps: list[bool] | None = None
+    name: str,
+    rec: Recording,
+    frames: int,
+    batch_steps: list[bool] | None = None,
+    params: dict[str, object] | None = None,
 ) -> np.ndarray:
     """Per-frame ``step`` latencies in us over the first ``frames`` frames after calibration.
 
-    ``batch_steps`` (smoother only) receives, per frame, whether gtsam's ISAM2 took a batch step
-    in its update (reordered and relinearised every factor of the window: the spikes)."""
-    est = make_estimator(name)
+    ``batch_steps`` (the smoother with ``solver="isam2"`` only) receives, per frame, whether
+    gtsam's ISAM2 took a batch step in its update (reordered and relinearised every factor of
+    the window: its spikes)."""
+    est = make_estimator(name, **(params or {}))
     est.reset(calibrate(rec))
     out = []
     for k, f in enumerate(frames_of(rec)):
@@ -222,46 +227,36 @@ def _graph_rows(quick: bool) -> list[dict[str, object]]:
             name="bench",
         )
         rec = simulate_recording(sc)
-        for name in ("graph", "smoother"):
-            batch: list[bool] | None = [] if name == "smoother" else None
-            lat = _latency(name, rec, len(rec), batch)[len(rec) // 4 :]  # after the window fills
+        runs: list[tuple[str, str, dict[str, object]]] = [
+            ("graph", "graph", {}),
+            ("smoother", "smoother", {}),
+        ]
+        if not quick:  # the ISAM2 window for comparison (6-7 ms per update at 100 Hz)
+            runs.append(("smoother (solver=isam2)", "smoother", {"solver": "isam2"}))
+        for label, name, params in runs:
+            isam2 = params.get("solver") == "isam2"
+            batch: list[bool] | None = [] if isam2 else None
+            # after the window fills
+            lat = _latency(name, rec, len(rec), batch, params)[len(rec) // 4 :]
             note = f"{rate:g} Hz, lag 1 s" if name == "smoother" else f"{rate:g} Hz"
-            rows.append(
-                {
-                    "measurement": f"{name} update latency, median",
-                    "value": float(np.median(lat)),
-                    "unit": "us",
-                    "note": note,
-                }
-            )
-            rows.append(
-                {
-                    "measurement": f"{name} update latency, mean",
-                    "value": float(np.mean(lat)),
-                    "unit": "us",
-                    "note": note,
-                }
-            )
-            rows.append(
-                {
-                    "measurement": f"{name} update latency, p99",
-                    "value": float(np.percentile(lat, 99)),
-                    "unit": "us",
-                    "note": note,
-                }
-            )
-            rows.append(
-                {
-                    "measurement": f"{name} update latency, max",
-                    "value": float(np.max(lat)),
-                    "unit": "us",
-                    "note": note,
-                }
-            )
+            for stat, value in (
+                ("median", np.median(lat)),
+                ("mean", np.mean(lat)),
+                ("p99", np.percentile(lat, 99)),
+                ("max", np.max(lat)),
+            ):
+                rows.append(
+                    {
+                        "measurement": f"{label} update latency, {stat}",
+                        "value": float(value),
+                        "unit": "us",
+                        "note": note,
+                    }
+                )
             if batch is not None:
                 rows.append(
                     {
-                        "measurement": "smoother updates relinearising the whole window",
+                        "measurement": f"{label} updates relinearising the whole window",
                         "value": 100.0 * float(np.mean(batch[len(rec) // 4 :])),
                         "unit": "%",
                         "note": f"{note}: ISAM2 batch steps",

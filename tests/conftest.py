@@ -86,3 +86,10 @@ TOL_FRAME_LSB = 0.5 + 1e-9
 #: positions as float32 (a 0.75 m arm: ~6e-8 m of rounding); scalars are float64.
 TOL_RRD_POSITION_M = 1e-6
 TOL_RRD_SCALAR = 1e-12
+# The smoother's numpy window against gtsam on the same factors (tests/test_smoother_window.py):
+# the optimum per variable, rad (both solved to convergence: rounding of two solvers); the
+# newest frame's covariance, relative; and the live windows' estimates apart in their own std
+# (measured at most 0.18 at 100 Hz, 0.11 at 20 Hz).
+TOL_WINDOW_OPTIMUM = 1e-9
+TOL_WINDOW_COV = 1e-6
+TOL_WINDOW_VS_ISAM2_STD = 0.25

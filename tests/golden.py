@@ -34,6 +34,9 @@ EVERY = 4
 _COLUMNS = re.compile(r"t|tip_[xyz]|seg\d+_(dx|dy|length)(_std)?|imu\d+_(drift|torsion)(_std)?")
 #: The recording on which the smoother's whole-recording batch mode is also stored.
 BATCH_ON = "seed-dynamic-30s"
+#: The recordings on which the smoother's ISAM2 window is also stored (the default window is the
+#: numpy one since issue 17; these are the smoother's estimates from before it).
+ISAM2_ON = ("seed-dynamic-30s", "twisted-arm")
 
 
 def _cut(rec: Recording, frames: int = FRAMES) -> Recording:
@@ -82,6 +85,7 @@ def numeric(df: pd.DataFrame) -> pd.DataFrame:
 def cases() -> list[tuple[str, str, dict[str, float]]]:
     """(recording, estimator, parameters) of every stored estimate."""
     out = [(r, e, {}) for r in RECORDINGS for e in ESTIMATORS]
+    out += [(r, "smoother", {"solver": "isam2"}) for r in ISAM2_ON]
     return out + [(BATCH_ON, "smoother", {"batch": 1})]
 
 
@@ -95,11 +99,17 @@ def estimate(rec: Recording, name: str, params: dict[str, float]) -> pd.DataFram
     return numeric(make_estimator(name, **params).run(rec, calibrate(rec)))
 
 
-def generate() -> None:
-    """Write :data:`GOLDEN` from the code as it is now."""
+def generate(only: str | None = None) -> None:
+    """Write :data:`GOLDEN` from the code as it is now (with ``only``, the cases whose key starts
+    with it recomputed and the others kept as stored)."""
     recs = recordings()
     arrays: dict[str, np.ndarray] = {}
+    if only is not None:
+        with np.load(GOLDEN) as old:
+            arrays = {k: old[k] for k in old.files}
     for rname, ename, params in cases():
+        if only is not None and not re.match(only, key(rname, ename, params)):
+            continue
         df = estimate(recs[rname], ename, params)
         arrays[key(rname, ename, params) + ":values"] = df.to_numpy()
         arrays[key(rname, ename, params) + ":columns"] = np.array(df.columns, dtype=str)
@@ -108,5 +118,8 @@ def generate() -> None:
 
 
 if __name__ == "__main__":
-    generate()
+    import sys
+
+    # python -m tests.golden [REGEX]: all cases, or those whose key matches REGEX
+    generate(sys.argv[1] if len(sys.argv) > 1 else None)
     print(f"wrote {GOLDEN}")

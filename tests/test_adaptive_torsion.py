@@ -58,9 +58,12 @@ def test_the_smoother_adapts_too():
         est = make_estimator("smoother", **params)
         runs[label] = (ev.summarize(ev.frame_errors(rec, est.run(rec)), rec), est.state)
     (fixed, fixed_state), (adaptive, adaptive_state) = runs["fixed"], runs["adaptive"]
-    # measured: drift 1.29 -> 0.99 deg, tip 0.85 -> 0.78 %; the tip IMU's level 0.21 -> 1.14
-    # deg (the true accumulated torsion's std: 1.93 deg)
-    assert adaptive["drift_err_deg"] < 0.85 * fixed["drift_err_deg"]
+    # measured: drift 1.12 -> 1.01 deg, tip 0.78 -> 0.72 %, p95 1.85 -> 1.68 %; the tip IMU's
+    # level 0.21 -> 1.49 deg (the true accumulated torsion's std: 1.93 deg). (With the ISAM2
+    # window: drift 1.29 -> 0.99, tip 0.85 -> 0.78: it books more of the torsion as drift
+    # while the level is fixed.)
+    assert adaptive["drift_err_deg"] < 0.95 * fixed["drift_err_deg"]
+    assert adaptive["tip_err_pct_p95"] < fixed["tip_err_pct_p95"] - 0.1
     assert adaptive["tip_err_pct"] < fixed["tip_err_pct"] - 0.04
     assert adaptive_state.torsion_var[-1] > 16.0 * fixed_state.torsion_var[-1]
 

@@ -30,6 +30,7 @@ FORBIDDEN: dict[str, set[str]] = {
     "source_tree": {"*"},
     "datasets": {"recording", "calibration", "estimators", "simulate", "evaluation", "live"},
     "progress": {"*"},
+    "blas": {"*"},
     "devices": {"cli"},
     "viewer": {"estimators", "simulate", "live", "cli", "drivers", "devices"},
 }

@@ -191,4 +191,5 @@ def test_smoother_latency_table(capsys) -> None:
     script = _load("smoother_latency")
     assert script.main(["--rate", "50", "--seconds", "4", "--skip", "0.5", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
-    assert "| cpu |" in out and "batch steps" in out and "catch-up" in out
+    assert "| window | cpu |" in out and "| isam2 | wall |" in out and "batch steps" in out
+    assert "catch-up" in out

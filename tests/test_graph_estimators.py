@@ -171,7 +171,7 @@ def test_joint_covariances_equal_per_key(name):
     ``marginalCovariance`` key by key (4 segments, so the frame has 16 keys)."""
     sc = replace(SCENARIOS["seed-dynamic"], duration=4.0, rate_hz=20.0)
     rec = simulate_recording(resize_scenario(sc, 4))
-    est = make_estimator(name)
+    est = make_estimator(name, **({"solver": "isam2"} if name == "smoother" else {}))
     df = est.run(rec)
     assert np.isfinite(df["seg1_dx_std"]).any()
     state = est._state

@@ -9,8 +9,13 @@ the tests use them).
 
 from __future__ import annotations
 
+from ..blas import single_blas_thread
+
+# Before numpy loads (it reads the variables then): one BLAS thread (pcc_estimation.blas).
+single_blas_thread()
+
 # The names of the module this package was (pcc_estimation/cli.py), kept importable.
-# ruff: noqa: F401
+# ruff: noqa: F401, E402
 from ..devices import DEFAULT_MAX_BEND_DEG
 from ..devices import limited as _limited
 from ..devices import tendon_limits as _tendon_limits

@@ -32,6 +32,7 @@ from .base import Estimate, Estimator, frames_of
 from .lengths import TendonReading
 from .noise import ImuModelParams, adapt_torsion_var
 from .params import param
+from .window import WindowModel, WindowSolver, WindowState
 
 if TYPE_CHECKING:
     import gtsam
@@ -69,6 +70,10 @@ class SmootherParams(GraphParams):
     """:class:`GraphParams` plus the smoother's window."""
 
     lag: float = param(1.0, "s", gt=0)  # fixed-lag window
+    # How the window is solved: "window", every factor relinearised in one numpy pass per update
+    # and the banded system solved directly (estimators/window.py: the same cost every update);
+    # "isam2", gtsam's IncrementalFixedLagSmoother (the relinearisation thresholds below).
+    solver: str = param("window", choices=("window", "isam2"))
     batch: bool = param(False)  # offline: one graph over the whole recording, smoothed (run() only)
     # ISAM2 relinearisation threshold of q (and v), rad (0: relinearise on every move)
     relinearize_threshold: float = param(0.01, "rad", ge=0)
@@ -434,6 +439,8 @@ class SmootherEstimator(_FactorGraphBase):
 
     def _initial_state(self, calibration: Calibration) -> GraphState:
         base = super()._initial_state(calibration)
+        if self._window is not None:
+            return replace(base, smoother=self._window.initial())
         isam = gtsam.ISAM2Params()
         # Per variable type: the drift's Cauchy weight depends on its linearisation point, so it
         # is relinearised on small moves; q factors are close to linear over 0.01 rad.
@@ -452,6 +459,8 @@ class SmootherEstimator(_FactorGraphBase):
     ) -> tuple[GraphState, Estimate]:
         if self.params.batch:
             raise UsageError("smoother with batch=1 works offline only: use run() (pcc reprocess)")
+        if self._window is not None:
+            return self._step_window(state, t, R_W_imu, tendons)
         k = state.k + 1
         dt = None if state.k < 0 else max(t - state.t, 1e-6)
         graph = self._frame_factors(k, dt, R_W_imu, tendons=tendons, torsion_var=state.torsion_var)
@@ -491,6 +500,99 @@ class SmootherEstimator(_FactorGraphBase):
             ms,
         )
         return new, self._estimate(t, q, drift, cov, k, tors)
+
+    def _configure(self, calibration: Calibration) -> None:
+        super()._configure(calibration)
+        p = self.params
+        self._window: WindowSolver | None = None
+        if p.solver != "window" or p.batch:
+            return
+        n = calibration.n
+        cv = self._const_velocity()
+        sig_q = math.radians(p.prior_q_sigma_deg)
+        sig_d = math.radians(p.prior_drift_sigma_deg)
+        prior = [np.full(2 * n, sig_q), np.full(n, sig_d)]
+        if self._torsion:
+            prior.append(np.minimum(sig_d, np.asarray(self._torsion_sigma, float)))
+        if cv:
+            prior.append(np.full(2 * n, p.prior_velocity_sigma))
+        model = WindowModel(
+            R_W_0=np.asarray(calibration.R_W_0, float),
+            imu_s=np.asarray(calibration.imu_s, float).reshape(n),
+            R_mount=np.ascontiguousarray(np.asarray(calibration.R_mount, float).reshape(n, 3, 3)),
+            sigma=np.broadcast_to(np.asarray(self._sigma, float), (n,)).copy(),
+            torsion=self._torsion,
+            velocity=cv,
+            q_walk=p.q_walk,
+            drift_walk=math.radians(p.drift_walk_deg),
+            robust=p.robust,
+            robust_k=p.robust_k,
+            velocity_walk=p.velocity_walk,
+            torsion_time=p.torsion_time,
+            prior=np.concatenate(prior),
+            lag=p.lag,
+        )
+        self._window = WindowSolver(model)
+
+    def _step_window(
+        self, state: GraphState, t: float, R_W_imu: Array, tendons: TendonReading | None
+    ) -> tuple[GraphState, Estimate]:
+        """One frame with the window solved in numpy (:mod:`.window`)."""
+        solver = self._window
+        assert solver is not None
+        p = self.params
+        n = self.calibration.n
+        k = state.k + 1
+        dt = None if state.k < 0 else max(t - state.t, 1e-6)
+        win: WindowState = state.smoother
+        if len(win.x):
+            x0 = win.x[-1].copy()
+        else:
+            x0 = np.zeros(solver.model.d)
+        tq = ts = None
+        if tendons is not None and p.tendon_q_sigma_deg > 0:
+            tq = np.asarray(tendons.q, float)
+            ts = np.sqrt(np.asarray(tendons.q_var, float))
+        if self._torsion:
+            tors_sigma = (
+                np.asarray(self._torsion_sigma, float) * np.ones(n)
+                if state.torsion_var is None
+                else np.sqrt(state.torsion_var)
+            )
+        else:
+            tors_sigma = np.ones(n)
+        win = solver.add(win, t, dt, R_W_imu, x0, tq, ts, tors_sigma)
+        win = solver.update(
+            win,
+            state.drift,
+            p.extra_iterations if state.k >= 0 else 0,
+            math.radians(p.iterate_above_deg),
+            p.settle_tol,
+            p.std,
+        )
+        x = win.x[-1]
+        q = x[: 2 * n].reshape(n, 2).copy()
+        drift = x[2 * n : 3 * n].copy()
+        tors = x[3 * n : 4 * n].copy() if self._torsion else None
+        cov = None
+        if win.cov is not None:
+            cov = self._window_cov(win.cov, k)
+        level, ms = self._adapted(state, dt, tors, cov, k)
+        new = GraphState(k, t, state.values, (), q, drift, win, math.nan, tors, level, ms)
+        return new, self._estimate(t, q, drift, cov, k, tors)
+
+    def _window_cov(self, cov: Array, k: int) -> dict[int, Array]:
+        """The newest frame's covariance (d, d) as the per-key blocks the estimate reads."""
+        n = self.calibration.n
+        out: dict[int, Array] = {}
+        for i in range(n):
+            out[F.q_key(i, k)] = cov[2 * i : 2 * i + 2, 2 * i : 2 * i + 2]
+            j = 2 * n + i
+            out[F.drift_key(i, k)] = cov[j : j + 1, j : j + 1]
+            if self._torsion:
+                j = 3 * n + i
+                out[F.torsion_key(i, k)] = cov[j : j + 1, j : j + 1]
+        return out
 
     def run(
         self,
@@ -608,10 +710,8 @@ def gauss_newton(
 
 
 def _scaled(delta: gtsam.VectorValues, factor: float) -> gtsam.VectorValues:
-    out = gtsam.VectorValues()
-    for key in delta.keys():
-        out.insert(key, factor * delta.at(key))
-    return out
+    # (VectorValues has no keys() in the Python binding: the loop this was would raise)
+    return delta.scale(factor)
 
 
 def _subset(values: gtsam.Values, keys: list[int]) -> gtsam.Values:
