@@ -7,9 +7,10 @@ here with two other jobs running, LAPACK's banded Cholesky of an 8-segment smoot
 (1152 unknowns, band 32) took 21.6 ms with OpenBLAS's default two threads and 0.6 ms with one;
 a 2-segment window at 100 Hz (800 unknowns, band 8) 0.29 / 0.07 ms. Switching the count back and
 forth around each call costs more than it saves (OpenBLAS restarts its threads: ~4 ms), so the
-``pcc`` command sets one thread for its whole process, and so do the benchmarks; a library user
-who wants the same calls :func:`single_blas_thread` (or sets ``OPENBLAS_NUM_THREADS=1`` before
-numpy is imported).
+``pcc`` command sets one thread for its whole process, and so does the smoother's window solver
+when it is created (:mod:`pcc_estimation.estimators.window`); a user who wants another count sets
+``OPENBLAS_NUM_THREADS`` (or ``MKL_NUM_THREADS``, ``OMP_NUM_THREADS``) before numpy is
+imported, and that choice stands.
 """
 
 from __future__ import annotations

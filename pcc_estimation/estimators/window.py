@@ -26,6 +26,8 @@ from numpy.typing import NDArray
 from scipy.linalg import cho_solve_banded, cholesky_banded
 from scipy.linalg.lapack import dtrtri
 
+from ..blas import single_blas_thread
+
 Array = NDArray[np.float64]
 
 __all__ = ["WindowModel", "WindowState", "WindowSolver"]
@@ -175,6 +177,11 @@ class WindowSolver:
     TENDON_HUBER_K = 1.345
 
     def __init__(self, model: WindowModel) -> None:
+        # One BLAS thread for the process (unless the user chose a number through the
+        # environment): a window's banded Cholesky is small work that OpenBLAS splits across
+        # its threads, 20-35x slower on a loaded 2-core machine (pcc_estimation.blas); setting
+        # it around each solve instead costs ~4 ms (OpenBLAS restarts its threads).
+        single_blas_thread()
         self.model = model
         n, d = model.n, model.d
         self._axes = np.ascontiguousarray(model.R_mount[:, 2, :])  # a_i = R_mount_i^T e_z
