@@ -41,6 +41,11 @@ __all__ = [
 
 #: Largest bend of a segment the tendon soft limits allow by default, deg (``--max-bend``).
 DEFAULT_MAX_BEND_DEG = 90.0
+#: Retries of a transaction on an emulated motor bus (the hardware's: 3). The emulated bus is a
+#: thread of this process: on a loaded machine it can wait longer for its turn than a motor's
+#: answer takes (seen with two test suites beside: "motor 1 does not answer ... 4 tries" at
+#: start-up); 6 retries wait 10 ms to 320 ms, 0.63 s in all, before a motor counts as silent.
+EMULATED_BUS_RETRIES = 6
 
 #: Seconds without a valid IMU frame after which a live run stops (the motors go off with it).
 STALL_TIMEOUT_S = 2.0
@@ -199,7 +204,9 @@ def simulated_rig(
         ids = list(range(1, 3 * rec.n + 1))
         bus = EmulatedDynamixelBus(ids, state_file=bus_state_file)
         stack.callback(bus.stop)
-        motors = _open_motors(stack, bus.port, ids, rec.robot, spool_radius, max_bend_deg)
+        motors = _open_motors(
+            stack, bus.port, ids, rec.robot, spool_radius, max_bend_deg, EMULATED_BUS_RETRIES
+        )
         if report:
             report(f"emulated tendon motors {ids} on {bus.port}")
     truth = FrameTruth.of_frames(rec.frames, board.period_us)
@@ -229,13 +236,15 @@ def hardware_rig(
     return LiveRig(imu_port, meta.robot, meta.rate_hz, calibration_s, meta.name, motors=motors)
 
 
-def _open_motors(stack, port, ids, robot, spool_radius, max_bend_deg):
+def _open_motors(stack, port, ids, robot, spool_radius, max_bend_deg, retries=3):
     """Tendon motors on ``port``, zero where they start, soft limits from ``max_bend_deg``."""
     from .drivers.motors import TendonMotors
 
     lo, hi = tendon_limits(robot, len(ids), np.zeros(len(ids)), max_bend_deg)
     return stack.enter_context(
-        TendonMotors(port, ids, spool_radius=spool_radius, min_length=lo, max_length=hi)
+        TendonMotors(
+            port, ids, spool_radius=spool_radius, min_length=lo, max_length=hi, retries=retries
+        )
     )
 
 
@@ -437,6 +446,7 @@ def control_on_devices(
                 min_length=lo,
                 max_length=hi,
                 profile_velocity=0,
+                retries=EMULATED_BUS_RETRIES,
             )
         )
         if report:
