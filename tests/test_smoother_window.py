@@ -162,3 +162,21 @@ def test_the_window_gives_what_the_isam2_window_gives():
         # the windows agree on how sure they are, too
         np.testing.assert_allclose(b[f"{col}_std"], a[f"{col}_std"], rtol=0.1)
     assert math.isfinite(float(b["tip_x"].iloc[-1]))
+
+
+@pytest.mark.parametrize("scenario", ["seed-dynamic", "extensible-arm"])
+def test_the_batch_window_equals_the_gtsam_batch(scenario):
+    """``batch=1``: the whole recording as one numpy window gives gtsam's batch solve (the same
+    Gauss-Newton on the same factors): estimates and stds, with invalid frames in the middle."""
+    rec = _recording(scenario, 8.0, rate_hz=20.0)
+    valid = rec.valid.copy()
+    valid[[45, 46, 90]] = False
+    quat = rec.quat_wxyz.copy()
+    quat[~valid] = np.nan
+    rec = replace(rec, valid=valid, quat_wxyz=quat)
+    cal = calibrate(rec)
+    a = make_estimator("smoother", batch=1, solver="isam2").run(rec, cal)
+    b = make_estimator("smoother", batch=1).run(rec, cal)
+    assert list(a.columns) == list(b.columns)
+    assert b.loc[~valid, "seg1_dx"].isna().all()
+    np.testing.assert_allclose(b.to_numpy(float), a.to_numpy(float), rtol=0, atol=1e-10)

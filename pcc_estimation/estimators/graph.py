@@ -505,7 +505,7 @@ class SmootherEstimator(_FactorGraphBase):
         super()._configure(calibration)
         p = self.params
         self._window: WindowSolver | None = None
-        if p.solver != "window" or p.batch:
+        if p.solver != "window":
             return
         n = calibration.n
         cv = self._const_velocity()
@@ -605,6 +605,8 @@ class SmootherEstimator(_FactorGraphBase):
             return super().run(recording, calibration, progress)
         cal = calibrate(recording) if calibration is None else calibration
         self.reset(cal)
+        if self._window is not None:
+            return self._run_batch_window(recording, cal)
         state = self._state
         R_all = recording.R_imu()
         # Warm start: the closed form gives every frame's q and drift in one vectorised pass.
@@ -677,6 +679,72 @@ class SmootherEstimator(_FactorGraphBase):
                 torsion=self._read_torsion(result, kk),
             )
         return pd.DataFrame(rows)
+
+    def _run_batch_window(self, recording: Recording, cal: Calibration) -> pd.DataFrame:
+        """``batch=True`` with the numpy window (:mod:`.window`): the whole recording as one
+        window, Gauss-Newton from the closed form (a convex Huber pass first, as the gtsam
+        batch), every frame's marginal covariance by the banded factor's backward recursion."""
+        from .static import ClosedFormEstimator
+
+        solver = self._window
+        assert solver is not None
+        p = self.params
+        n = cal.n
+        valid = np.asarray(recording.valid, dtype=bool)
+        rows_valid = np.flatnonzero(valid)
+        t = np.asarray(recording.t, float)[rows_valid]
+        R = cal.world_orientations(recording.R_imu()[rows_valid])
+        # the tendons' q and its std, frame by frame as step() reads them
+        frames = list(frames_of(recording))
+        readings = [self._tendon_reading(frames[r]) for r in rows_valid]
+        tq = ts = None
+        if p.tendon_q_sigma_deg > 0 and any(rd is not None for rd in readings):
+            nan = np.full((n, 2), np.nan)
+            tq = np.array([nan if rd is None else rd.q for rd in readings], dtype=float)
+            ts = np.array(
+                [np.ones(n) if rd is None else np.sqrt(rd.q_var) for rd in readings], dtype=float
+            )
+        # Warm start: the closed form gives every frame's q and drift in one vectorised pass.
+        cf = ClosedFormEstimator().run(recording, cal)
+        q0 = cf[[c for i in range(1, n + 1) for c in schema.est_q(i)]].to_numpy(float)[rows_valid]
+        d0 = cf[[schema.est_drift(i) for i in range(1, n + 1)]].to_numpy(float)[rows_valid]
+        x0 = np.zeros((len(t), solver.model.d))
+        good = np.isfinite(q0).all(axis=1) & np.isfinite(d0).all(axis=1)
+        x0[good, : 2 * n] = q0[good]
+        x0[good, 2 * n : 3 * n] = d0[good]
+        tors_sigma = np.asarray(self._torsion_sigma, float) * np.ones(n) if self._torsion else 1.0
+        win = solver.of_frames(t, R, x0, tq, ts, np.broadcast_to(tors_sigma, (n,)))
+        if p.robust != "huber":
+            convex = WindowSolver(replace(solver.model, robust="huber"))
+            win, _ = convex.solve(win, p.batch_max_iterations)
+        win, cb = solver.solve(win, p.batch_max_iterations)
+        covs = solver.marginal_covariances(cb, len(t)) if p.std else None
+        out = []
+        j = 0
+        for row, f in enumerate(frames):
+            if not valid[row]:
+                out.append(self._invalid(f.t).row())
+                continue
+            x = win.x[j]
+            q = x[: 2 * n].reshape(n, 2).copy()
+            drift = x[2 * n : 3 * n].copy()
+            tors = x[3 * n : 4 * n].copy() if self._torsion else None
+            cov = None if covs is None else self._window_cov(covs[j], j)
+            # the same length filter and tip as step(), frame by frame
+            est = self._finish(self._estimate(f.t, q, drift, cov, j, tors), readings[j])
+            out.append(est.row())
+            j += 1
+        if j:
+            x = win.x[-1]
+            self._state = replace(
+                self._state,
+                k=j - 1,
+                t=float(t[-1]),
+                q=x[: 2 * n].reshape(n, 2).copy(),
+                drift=x[2 * n : 3 * n].copy(),
+                torsion=x[3 * n : 4 * n].copy() if self._torsion else None,
+            )
+        return pd.DataFrame(out)
 
 
 def gauss_newton(

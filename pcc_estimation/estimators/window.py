@@ -170,6 +170,17 @@ def _robust_weight(r: Array, kind: str, k: float) -> Array:
     return np.ones_like(r)
 
 
+def _robust_cost(r: Array, kind: str, k: float) -> Array:
+    """gtsam's mEstimator ``loss`` of whitened residuals ``r`` (0.5 r^2 without a robust
+    loss)."""
+    if kind == "cauchy":
+        return 0.5 * k * k * np.log1p((r / k) ** 2)
+    if kind == "huber":
+        a = np.abs(r)
+        return np.where(a <= k, 0.5 * r * r, k * a - 0.5 * k * k)
+    return 0.5 * r * r
+
+
 class WindowSolver:
     """Updates of one window (:class:`WindowState`) for a :class:`WindowModel`."""
 
@@ -412,6 +423,148 @@ class WindowSolver:
                 break
         cov = self.newest_covariance(cb) if std else None
         return self._marginalise(s, x, lin, x_lin, cov)
+
+    # -- a whole recording as one window (the smoother's batch mode) ------------------------
+    def of_frames(
+        self,
+        t: Array,
+        R_W_imu: Array,
+        x0: Array,
+        tendon_q: Array | None,
+        tendon_sigma: Array | None,
+        torsion_sigma: Array,
+    ) -> WindowState:
+        """A window of K frames at once, the first with the first frame's priors.
+
+        Parameters
+        ----------
+        t : ndarray, shape (K,)
+            s.
+        R_W_imu : ndarray, shape (K, n, 3, 3)
+            Calibrated drifting readings.
+        x0 : ndarray, shape (K, d)
+            Start values.
+        tendon_q, tendon_sigma : ndarray, shapes (K, n, 2) and (K, n), or None
+            The tendons' q (NaN where none) and its std, rad.
+        torsion_sigma : ndarray, shape (n,)
+            The torsion level, rad.
+        """
+        n = self.model.n
+        nk = len(t)
+        dt = np.empty(nk)
+        dt[0] = np.nan
+        dt[1:] = np.maximum(np.diff(t), 1e-6)
+        start = self.initial()
+        return WindowState(
+            np.asarray(t, float).copy(),
+            dt,
+            np.ascontiguousarray(R_W_imu, dtype=float),
+            np.full((nk, n, 2), np.nan) if tendon_q is None else np.asarray(tendon_q, float),
+            np.ones((nk, n)) if tendon_sigma is None else np.asarray(tendon_sigma, float),
+            np.broadcast_to(np.asarray(torsion_sigma, float), (nk, n)).copy(),
+            np.asarray(x0, float).copy(),
+            start.prior_info,
+            start.prior_grad,
+            start.prior_x,
+        )
+
+    def cost(self, s: WindowState, x: Array) -> float:
+        """The window's negative log-likelihood at ``x`` (K, d), up to a constant: the sum of
+        the factors' errors as gtsam defines them (robust losses included)."""
+        m = self.model
+        n = m.n
+        nk = len(x)
+        q = x[:, : 2 * n].reshape(nk, n, 2)
+        tau = x[:, 3 * n : 4 * n] if m.torsion else None
+        e, _ = self._residuals(
+            s.R,
+            m.R_W_0,
+            m.imu_s,
+            m.R_mount,
+            self._axes if m.torsion else None,
+            q,
+            x[:, 2 * n : 3 * n],
+            tau,
+            False,
+        )
+        total = 0.5 * float(np.sum((e / m.sigma[None, :, None]) ** 2))
+        has = np.all(np.isfinite(s.tendon_q), axis=-1)
+        if has.any():
+            rt = (q - np.where(has[..., None], s.tendon_q, 0.0)) / s.tendon_sigma[..., None]
+            rho = _robust_cost(np.linalg.norm(rt, axis=-1), "huber", self.TENDON_HUBER_K)
+            total += float(np.sum(np.where(has, rho, 0.0)))
+        dx0 = x[0] - s.prior_x
+        total += float(s.prior_grad @ dx0 + 0.5 * dx0 @ s.prior_info @ dx0)
+        if m.torsion:
+            has_dt = np.isfinite(s.dt)
+            pull2 = 2.0 * m.torsion_time * s.torsion_sigma**2 / np.where(has_dt, s.dt, 1.0)[:, None]
+            total += 0.5 * float(np.sum(np.where(has_dt[:, None], tau**2 / pull2, 0.0)))
+        if nk > 1:
+            dtp = np.maximum(s.dt[1:], 1e-9)
+            diff = x[1:] - x[:-1]
+            dq = diff[:, : 2 * n]
+            if m.velocity:
+                dq = dq - s.dt[1:, None] * x[:-1, m.v0 :]
+                dv = diff[:, m.v0 :]
+                total += 0.5 * float(np.sum(dv**2 / (m.velocity_walk**2 * dtp[:, None])))
+            total += 0.5 * float(np.sum(dq**2 / (m.q_walk**2 * dtp[:, None])))
+            rd = diff[:, 2 * n : 3 * n] / (m.drift_walk * np.sqrt(dtp))[:, None]
+            total += float(np.sum(_robust_cost(rd, m.robust, m.robust_k)))
+            if m.torsion:
+                step2 = 2.0 * s.dt[1:, None] * s.torsion_sigma[1:] ** 2 / m.torsion_time
+                total += 0.5 * float(np.sum(diff[:, 3 * n : 4 * n] ** 2 / step2))
+        return total
+
+    def solve(
+        self, s: WindowState, max_iterations: int = 20, rel_tol: float = 1e-4
+    ) -> tuple[WindowState, Array]:
+        """Gauss-Newton with step halving over the whole window (as
+        :func:`pcc_estimation.estimators.graph.gauss_newton` on gtsam's factors): the window at
+        the optimum and the banded Cholesky factor there (for :meth:`marginal_covariances`)."""
+        error = self.cost(s, s.x)
+        for _ in range(max_iterations):
+            x_new, cb, _, _ = self.step(s)
+            dx = x_new - s.x
+            step = 1.0
+            while True:
+                trial = s.x + step * dx
+                trial_error = self.cost(s, trial)
+                if trial_error <= error or step < 1e-3:
+                    break
+                step *= 0.5
+            converged = error - trial_error <= rel_tol * max(abs(error), 1e-300)
+            s, error = _with_x(s, trial), trial_error
+            if converged:
+                break
+        lin = self.linearise(s, s.x)
+        ab, _ = self._system(s, s.x, lin)
+        return s, cholesky_banded(ab, lower=False, check_finite=False)
+
+    def marginal_covariances(self, cb: Array, nk: int) -> Array:
+        """Every frame's marginal covariance (K, d, d) from the banded Cholesky factor ``U`` of
+        the window (``H = U^T U``, U block upper bidiagonal with blocks ``U_k`` on and ``V_k``
+        right of the diagonal): ``Z_k = U_k^{-1} U_k^{-T} + A_k Z_{k+1} A_k^T``,
+        ``A_k = U_k^{-1} V_k``, from the newest frame back (the diagonal blocks of ``H^{-1}``
+        without forming it)."""
+        d = self.model.d
+        base = (d * np.arange(nk))[:, None]
+        Ud = np.zeros((nk, d, d))
+        Ud[:, self._ra, self._ca] = cb[(d + self._ra - self._ca)[None, :], base + self._ca[None, :]]
+        Ui = np.linalg.inv(Ud)
+        P = Ui @ np.swapaxes(Ui, 1, 2)
+        Z = np.empty((nk, d, d))
+        Z[-1] = P[-1]
+        if nk > 1:
+            V = np.zeros((nk - 1, d, d))
+            # block (k, k + 1): entry (a, b), b <= a, at band row a - b
+            V[:, self._rl, self._cl] = cb[
+                (self._rl - self._cl)[None, :], base[1:] + self._cl[None, :]
+            ]
+            A = Ui[:-1] @ V
+            At = np.swapaxes(A, 1, 2)
+            for k in range(nk - 2, -1, -1):
+                Z[k] = P[k] + A[k] @ Z[k + 1] @ At[k]
+        return Z
 
     def _marginalise(
         self, s: WindowState, x: Array, lin: _Linearisation, x_lin: Array, cov: Array | None
