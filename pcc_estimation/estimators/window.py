@@ -11,6 +11,10 @@ every update relinearises the whole window at once (:func:`pcc_estimation.factor
 over all frames), solves the banded system with LAPACK's banded Cholesky and marginalises the
 frames that leave the window into a Gaussian prior on the oldest one kept (its Schur complement,
 at the same linearisation), so the cost is the same in every update and linear in the window.
+The smoother's offline mode (``batch=1``) takes the whole recording as one window
+(:meth:`WindowSolver.of_frames`, :meth:`WindowSolver.solve`: Gauss-Newton with step halving on
+gtsam's definition of the cost) and every frame's marginal covariance by the banded factor's
+backward recursion (:meth:`WindowSolver.marginal_covariances`).
 
 Variables of one frame, in this order (d per frame): ``q_1..q_n`` (2 each, rad), the drifts
 ``theta_1..theta_n`` (rad), with torsion the ``tau_1..tau_n`` (rad), with constant velocity
@@ -23,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import cho_solve_banded, cholesky_banded
+from scipy.linalg import cho_factor, cho_solve, cho_solve_banded, cholesky_banded
 from scipy.linalg.lapack import dtrtri
 
 from ..blas import single_blas_thread
@@ -622,12 +626,8 @@ def _with_x(s: WindowState, x: Array, cov: Array | None = None) -> WindowState:
 
 
 def _cho(H: Array) -> tuple[Array, bool]:
-    from scipy.linalg import cho_factor
-
     return cho_factor(H, lower=False, check_finite=False)
 
 
 def _cho_solve(c: Array, low: bool, b: Array) -> Array:
-    from scipy.linalg import cho_solve
-
     return cho_solve((c, low), b, check_finite=False)
