@@ -29,7 +29,7 @@ from ..progress import Progress
 from ..recording import Recording
 from ._lazy import LazyModule
 from .base import Estimate, Estimator, frames_of
-from .lengths import TendonReading
+from .lengths import TendonReading, update_lengths
 from .noise import ImuModelParams, adapt_torsion_var
 from .params import param
 from .window import WindowModel, WindowSolver, WindowState
@@ -719,32 +719,62 @@ class SmootherEstimator(_FactorGraphBase):
             win, _ = convex.solve(win, p.batch_max_iterations)
         win, cb = solver.solve(win, p.batch_max_iterations)
         covs = solver.marginal_covariances(cb, len(t)) if p.std else None
-        out = []
-        j = 0
-        for row, f in enumerate(frames):
-            if not valid[row]:
-                out.append(self._invalid(f.t).row())
-                continue
-            x = win.x[j]
-            q = x[: 2 * n].reshape(n, 2).copy()
-            drift = x[2 * n : 3 * n].copy()
-            tors = x[3 * n : 4 * n].copy() if self._torsion else None
-            cov = None if covs is None else self._window_cov(covs[j], j)
-            # the same length filter and tip as step(), frame by frame
-            est = self._finish(self._estimate(f.t, q, drift, cov, j, tors), readings[j])
-            out.append(est.row())
-            j += 1
-        if j:
-            x = win.x[-1]
+        x = win.x
+        q = x[:, : 2 * n].reshape(-1, n, 2)
+        # the same length filter as step(), frame by frame (it is sequential); the rest at once
+        L = None
+        if self._lengths is not None:
+            L = np.empty((len(t), n))
+            for j, reading in enumerate(readings):
+                if reading is not None:
+                    self._lengths = update_lengths(
+                        self._lengths,
+                        float(t[j]),
+                        reading,
+                        q[j],
+                        cal.tendons,
+                        p,
+                        self.filters_lengths,
+                    )
+                L[j] = self._lengths.L
+        tip = self.tip(q, L)
+        rows = len(valid)
+
+        def full(values: Array) -> Array:
+            out = np.full((rows,) + values.shape[1:], np.nan)
+            out[rows_valid] = values
+            return out
+
+        cols: dict[str, Array] = {"t": np.asarray(recording.t, float)}
+        for i in range(n):
+            cols.update(zip(schema.est_q(i + 1), full(q[:, i]).T, strict=True))
+        for i in range(n):
+            cols[schema.est_drift(i + 1)] = full(x[:, 2 * n + i])
+        cols.update(zip(schema.TIP, full(tip).T, strict=True))
+        std = None if covs is None else np.sqrt(np.diagonal(covs, axis1=1, axis2=2))
+        for i in range(n):
+            q_std = np.full((len(t), 2), np.nan) if std is None else std[:, 2 * i : 2 * i + 2]
+            cols.update(zip(schema.est_q_std(i + 1), full(q_std).T, strict=True))
+        for i in range(n):
+            d_std = np.full(len(t), np.nan) if std is None else std[:, 2 * n + i]
+            cols[schema.est_drift_std(i + 1)] = full(d_std)
+        if L is not None:
+            for i in range(n):
+                cols[schema.est_length(i + 1)] = full(L[:, i])
+        if self._torsion:
+            for i in range(n):
+                cols[schema.imu_diagnostic(i + 1, "torsion")] = full(x[:, 3 * n + i])
+        cols[schema.VALID] = valid.astype(float)
+        if len(t):
             self._state = replace(
                 self._state,
-                k=j - 1,
+                k=len(t) - 1,
                 t=float(t[-1]),
-                q=x[: 2 * n].reshape(n, 2).copy(),
-                drift=x[2 * n : 3 * n].copy(),
-                torsion=x[3 * n : 4 * n].copy() if self._torsion else None,
+                q=q[-1].copy(),
+                drift=x[-1, 2 * n : 3 * n].copy(),
+                torsion=x[-1, 3 * n : 4 * n].copy() if self._torsion else None,
             )
-        return pd.DataFrame(out)
+        return pd.DataFrame(cols)
 
 
 def gauss_newton(
