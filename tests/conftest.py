@@ -93,3 +93,10 @@ TOL_CHUNK_STD = 0.25
 #: The smoother's batch graph solved as a banded problem in numpy against the same graph on
 #: gtsam (other elimination, Cholesky of the normal equations; measured 3e-15).
 TOL_BANDED = 1e-12
+# The smoother's numpy window against gtsam on the same factors (tests/test_smoother_window.py):
+# the optimum per variable, rad (both solved to convergence: rounding of two solvers); the
+# newest frame's covariance, relative; and the live windows' estimates apart in their own std
+# (measured at most 0.18 at 100 Hz, 0.11 at 20 Hz).
+TOL_WINDOW_OPTIMUM = 1e-9
+TOL_WINDOW_COV = 1e-6
+TOL_WINDOW_VS_ISAM2_STD = 0.25

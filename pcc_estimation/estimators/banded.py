@@ -6,7 +6,7 @@ the variables ordered frame after frame its Gauss-Newton system is block tridiag
 matrix of half-bandwidth ``2 D - 1`` for ``D`` variables per frame. This module evaluates the
 same factors as the gtsam graph of :meth:`SmootherEstimator._solve_graph
 <pcc_estimation.estimators.graph.SmootherEstimator>` (the frame factor through the vectorised
-:func:`pcc_estimation.factors.frame_orientation_errors`, every other factor as scalar residuals
+:func:`pcc_estimation.factors.frame_residuals`, every other factor as scalar residuals
 linear in up to three variables, with gtsam's Huber and Cauchy losses and their reweighting),
 solves each step with LAPACK's banded Cholesky and takes the marginal covariance of every frame
 from the factor by the block form of Takahashi's recursion. Tested equal to the gtsam graph
@@ -94,7 +94,7 @@ class Terms:
 
 @dataclass(frozen=True)
 class FrameFactors:
-    """The IMU orientation factors, one per frame (:func:`frame_orientation_errors`).
+    """The IMU orientation factors, one per frame (:func:`~pcc_estimation.factors.frame_residuals`).
 
     Attributes
     ----------

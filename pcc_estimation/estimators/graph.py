@@ -35,6 +35,7 @@ from .base import Estimate, Estimator, frames_of
 from .lengths import TendonReading, update_lengths
 from .noise import ImuModelParams, adapt_torsion_var
 from .params import param
+from .window import WindowModel, WindowSolver, WindowState
 
 if TYPE_CHECKING:
     import gtsam
@@ -81,6 +82,10 @@ class SmootherParams(GraphParams):
     """:class:`GraphParams` plus the smoother's window."""
 
     lag: float = param(1.0, "s", gt=0)  # fixed-lag window
+    # How the window is solved: "window", every factor relinearised in one numpy pass per update
+    # and the banded system solved directly (estimators/window.py: the same cost every update);
+    # "isam2", gtsam's IncrementalFixedLagSmoother (the relinearisation thresholds below).
+    solver: str = param("window", choices=("window", "isam2"))
     batch: bool = param(False)  # offline: one graph over the whole recording, smoothed (run() only)
     # ISAM2 relinearisation threshold of q (and v), rad (0: relinearise on every move)
     relinearize_threshold: float = param(0.01, "rad", ge=0)
@@ -495,6 +500,8 @@ class SmootherEstimator(_FactorGraphBase):
 
     def _initial_state(self, calibration: Calibration) -> GraphState:
         base = super()._initial_state(calibration)
+        if self._window is not None:
+            return replace(base, smoother=self._window.initial())
         isam = gtsam.ISAM2Params()
         # Per variable type: the drift's Cauchy weight depends on its linearisation point, so it
         # is relinearised on small moves; q factors are close to linear over 0.01 rad.
@@ -513,6 +520,8 @@ class SmootherEstimator(_FactorGraphBase):
     ) -> tuple[GraphState, Estimate]:
         if self.params.batch:
             raise UsageError("smoother with batch=1 works offline only: use run() (pcc reprocess)")
+        if self._window is not None:
+            return self._step_window(state, t, R_W_imu, tendons)
         k = state.k + 1
         dt = None if state.k < 0 else max(t - state.t, 1e-6)
         graph = self._frame_factors(k, dt, R_W_imu, tendons=tendons, torsion_var=state.torsion_var)
@@ -553,6 +562,99 @@ class SmootherEstimator(_FactorGraphBase):
         )
         return new, self._estimate(t, q, drift, cov, k, tors)
 
+    def _configure(self, calibration: Calibration) -> None:
+        super()._configure(calibration)
+        p = self.params
+        self._window: WindowSolver | None = None
+        if p.solver != "window":
+            return
+        n = calibration.n
+        cv = self._const_velocity()
+        sig_q = math.radians(p.prior_q_sigma_deg)
+        sig_d = math.radians(p.prior_drift_sigma_deg)
+        prior = [np.full(2 * n, sig_q), np.full(n, sig_d)]
+        if self._torsion:
+            prior.append(np.minimum(sig_d, np.asarray(self._torsion_sigma, float)))
+        if cv:
+            prior.append(np.full(2 * n, p.prior_velocity_sigma))
+        model = WindowModel(
+            R_W_0=np.asarray(calibration.R_W_0, float),
+            imu_s=np.asarray(calibration.imu_s, float).reshape(n),
+            R_mount=np.ascontiguousarray(np.asarray(calibration.R_mount, float).reshape(n, 3, 3)),
+            sigma=np.broadcast_to(np.asarray(self._sigma, float), (n,)).copy(),
+            torsion=self._torsion,
+            velocity=cv,
+            q_walk=p.q_walk,
+            drift_walk=math.radians(p.drift_walk_deg),
+            robust=p.robust,
+            robust_k=p.robust_k,
+            velocity_walk=p.velocity_walk,
+            torsion_time=p.torsion_time,
+            prior=np.concatenate(prior),
+            lag=p.lag,
+        )
+        self._window = WindowSolver(model)
+
+    def _step_window(
+        self, state: GraphState, t: float, R_W_imu: Array, tendons: TendonReading | None
+    ) -> tuple[GraphState, Estimate]:
+        """One frame with the window solved in numpy (:mod:`.window`)."""
+        solver = self._window
+        assert solver is not None
+        p = self.params
+        n = self.calibration.n
+        k = state.k + 1
+        dt = None if state.k < 0 else max(t - state.t, 1e-6)
+        win: WindowState = state.smoother
+        if len(win.x):
+            x0 = win.x[-1].copy()
+        else:
+            x0 = np.zeros(solver.model.d)
+        tq = ts = None
+        if tendons is not None and p.tendon_q_sigma_deg > 0:
+            tq = np.asarray(tendons.q, float)
+            ts = np.sqrt(np.asarray(tendons.q_var, float))
+        if self._torsion:
+            tors_sigma = (
+                np.asarray(self._torsion_sigma, float) * np.ones(n)
+                if state.torsion_var is None
+                else np.sqrt(state.torsion_var)
+            )
+        else:
+            tors_sigma = np.ones(n)
+        win = solver.add(win, t, dt, R_W_imu, x0, tq, ts, tors_sigma)
+        win = solver.update(
+            win,
+            state.drift,
+            p.extra_iterations if state.k >= 0 else 0,
+            math.radians(p.iterate_above_deg),
+            p.settle_tol,
+            p.std,
+        )
+        x = win.x[-1]
+        q = x[: 2 * n].reshape(n, 2).copy()
+        drift = x[2 * n : 3 * n].copy()
+        tors = x[3 * n : 4 * n].copy() if self._torsion else None
+        cov = None
+        if win.cov is not None:
+            cov = self._window_cov(win.cov, k)
+        level, ms = self._adapted(state, dt, tors, cov, k)
+        new = GraphState(k, t, state.values, (), q, drift, win, math.nan, tors, level, ms)
+        return new, self._estimate(t, q, drift, cov, k, tors)
+
+    def _window_cov(self, cov: Array, k: int) -> dict[int, Array]:
+        """The newest frame's covariance (d, d) as the per-key blocks the estimate reads."""
+        n = self.calibration.n
+        out: dict[int, Array] = {}
+        for i in range(n):
+            out[F.q_key(i, k)] = cov[2 * i : 2 * i + 2, 2 * i : 2 * i + 2]
+            j = 2 * n + i
+            out[F.drift_key(i, k)] = cov[j : j + 1, j : j + 1]
+            if self._torsion:
+                j = 3 * n + i
+                out[F.torsion_key(i, k)] = cov[j : j + 1, j : j + 1]
+        return out
+
     def run(
         self,
         recording: Recording,
@@ -578,6 +680,16 @@ class SmootherEstimator(_FactorGraphBase):
         cal = calibrate(recording) if calibration is None else calibration
         self.reset(cal)
         n = cal.n
+        valid_rows = np.flatnonzero(np.asarray(recording.valid, dtype=bool))
+        plan = chunk_plan(
+            recording.t[valid_rows].astype(float),
+            self.params.chunk,
+            self.params.overlap,
+            recording.meta.calibration.straight_until,
+        )
+        if len(plan) == 1 and self._window is not None:
+            # one piece: the whole recording as the numpy window's batch
+            return self._run_batch_window(recording, cal)
         R_all = recording.R_imu()
         # Warm start: the closed form gives every frame's q and drift in one vectorised pass
         # (over the whole recording, so every chunk starts from the same numbers).
@@ -586,13 +698,10 @@ class SmootherEstimator(_FactorGraphBase):
         cf = ClosedFormEstimator().run(recording, cal)
         q0 = cf[[c for i in range(1, n + 1) for c in schema.est_q(i)]].to_numpy(float)
         d0 = cf[[schema.est_drift(i) for i in range(1, n + 1)]].to_numpy(float)
-        valid_rows: list[int] = []
-        readings: list[TendonReading | None] = []
-        for row, f in enumerate(frames_of(recording)):
-            if f.valid:
-                valid_rows.append(row)
-                readings.append(self._tendon_reading(f))
-        rows_v = np.array(valid_rows, dtype=int)
+        readings: list[TendonReading | None] = [
+            self._tendon_reading(f) for f in frames_of(recording) if f.valid
+        ]
+        rows_v = valid_rows
         t = recording.t[rows_v].astype(float)
         R_W = cal.world_orientations(R_all[rows_v]).reshape(-1, n, 3, 3)
         # what the tendons say about q, stacked (NaN where a frame or segment has nothing): the
@@ -604,8 +713,6 @@ class SmootherEstimator(_FactorGraphBase):
             for j, r in enumerate(readings):
                 if r is not None:
                     tendon_q[j], tendon_var[j] = r.q, r.q_var
-        straight = recording.meta.calibration.straight_until
-        plan = chunk_plan(t, self.params.chunk, self.params.overlap, straight)
         tasks = [
             ChunkTask(
                 self.params,
@@ -693,28 +800,14 @@ class SmootherEstimator(_FactorGraphBase):
         valid[rows_v] = 1.0
         cols[schema.VALID] = valid
         if V:
-            last = results[-1]
-            kk = V - 1
-            values = gtsam.Values()
-            for i in range(n):
-                values.insert(F.q_key(i, kk), q[kk, i].copy())
-            for i in range(n):
-                values.insert(F.drift_key(i, kk), float(drift[kk, i]))
-            if self._const_velocity():
-                for i in range(n):
-                    values.insert(F.velocity_key(i, kk), last.velocity[i].copy())
-            if tors is not None:
-                for i in range(n):
-                    values.insert(F.torsion_key(i, kk), float(tors[kk, i]))
-            self._state = GraphState(
-                kk,
-                float(recording.t[rows_v[-1]]),
-                values,
-                (),
-                q[kk].copy(),
-                drift[kk].copy(),
-                self._state.smoother,
-                torsion=None if tors is None else tors[kk].copy(),
+            # as the one-piece run leaves it: the last frame's estimate
+            self._state = replace(
+                self._state,
+                k=V - 1,
+                t=float(recording.t[rows_v[-1]]),
+                q=q[-1].copy(),
+                drift=drift[-1].copy(),
+                torsion=None if tors is None else tors[-1].copy(),
             )
         return pd.DataFrame(cols)
 
@@ -826,16 +919,20 @@ class SmootherEstimator(_FactorGraphBase):
         def residual(x: Array, jacobians: bool) -> tuple[Array, Array | None]:
             tau = x[:, lay.t] if self._torsion else None
             q = x[:, lay.q].reshape(-1, n, 2)
-            e, Hq, Hd, Ht = F.frame_orientation_errors(
+            e, jac = F.frame_residuals(
                 R_meas, R_W_0, imu_s, mount, axes, q, x[:, lay.d], tau, jacobians
             )
+            e = e.reshape(len(x), 3 * n)
             if not jacobians:
                 return e, None
+            blocks, jd, jt = jac
             J = np.zeros((len(x), 3 * n, D))
-            J[:, :, lay.q] = np.transpose(Hq, (0, 2, 1, 3)).reshape(len(x), 3 * n, 2 * n)
-            J[:, :, lay.d] = np.transpose(Hd[..., 0], (0, 2, 1))
-            if self._torsion:
-                J[:, :, lay.t] = np.transpose(Ht[..., 0], (0, 2, 1))
+            # rows (IMU i, axis), columns (segment j, component): d e_i / d q_j
+            J[:, :, lay.q] = np.transpose(blocks, (0, 1, 3, 2, 4)).reshape(len(x), 3 * n, 2 * n)
+            for i in range(n):
+                J[:, 3 * i : 3 * i + 3, lay.d[i]] = jd[:, i]
+                if self._torsion:
+                    J[:, 3 * i : 3 * i + 3, lay.t[i]] = jt[:, i]
             return e, J
 
         frames = FrameFactors(residual, np.repeat(np.asarray(self._sigma, dtype=float), 3))
@@ -943,6 +1040,102 @@ class SmootherEstimator(_FactorGraphBase):
             kk = task.k0 + b - 1
             velocity = np.array([result.atVector(F.velocity_key(i, kk)) for i in range(n)])
         return ChunkResult(q, drift, q_std, d_std, tors, velocity)
+
+    def _run_batch_window(self, recording: Recording, cal: Calibration) -> pd.DataFrame:
+        """``batch=True`` with the numpy window (:mod:`.window`): the whole recording as one
+        window, Gauss-Newton from the closed form (a convex Huber pass first, as the gtsam
+        batch), every frame's marginal covariance by the banded factor's backward recursion."""
+        from .static import ClosedFormEstimator
+
+        solver = self._window
+        assert solver is not None
+        p = self.params
+        n = cal.n
+        valid = np.asarray(recording.valid, dtype=bool)
+        rows_valid = np.flatnonzero(valid)
+        t = np.asarray(recording.t, float)[rows_valid]
+        R = cal.world_orientations(recording.R_imu()[rows_valid])
+        # the tendons' q and its std, frame by frame as step() reads them
+        frames = list(frames_of(recording))
+        readings = [self._tendon_reading(frames[r]) for r in rows_valid]
+        tq = ts = None
+        if p.tendon_q_sigma_deg > 0 and any(rd is not None for rd in readings):
+            nan = np.full((n, 2), np.nan)
+            tq = np.array([nan if rd is None else rd.q for rd in readings], dtype=float)
+            ts = np.array(
+                [np.ones(n) if rd is None else np.sqrt(rd.q_var) for rd in readings], dtype=float
+            )
+        # Warm start: the closed form gives every frame's q and drift in one vectorised pass.
+        cf = ClosedFormEstimator().run(recording, cal)
+        q0 = cf[[c for i in range(1, n + 1) for c in schema.est_q(i)]].to_numpy(float)[rows_valid]
+        d0 = cf[[schema.est_drift(i) for i in range(1, n + 1)]].to_numpy(float)[rows_valid]
+        x0 = np.zeros((len(t), solver.model.d))
+        good = np.isfinite(q0).all(axis=1) & np.isfinite(d0).all(axis=1)
+        x0[good, : 2 * n] = q0[good]
+        x0[good, 2 * n : 3 * n] = d0[good]
+        tors_sigma = np.asarray(self._torsion_sigma, float) * np.ones(n) if self._torsion else 1.0
+        win = solver.of_frames(t, R, x0, tq, ts, np.broadcast_to(tors_sigma, (n,)))
+        if p.robust != "huber":
+            convex = WindowSolver(replace(solver.model, robust="huber"))
+            win, _ = convex.solve(win, p.batch_max_iterations)
+        win, cb = solver.solve(win, p.batch_max_iterations)
+        covs = solver.marginal_covariances(cb, len(t)) if p.std else None
+        x = win.x
+        q = x[:, : 2 * n].reshape(-1, n, 2)
+        # the same length filter as step(), frame by frame (it is sequential); the rest at once
+        L = None
+        if self._lengths is not None:
+            L = np.empty((len(t), n))
+            for j, reading in enumerate(readings):
+                if reading is not None:
+                    self._lengths = update_lengths(
+                        self._lengths,
+                        float(t[j]),
+                        reading,
+                        q[j],
+                        cal.tendons,
+                        p,
+                        self.filters_lengths,
+                    )
+                L[j] = self._lengths.L
+        tip = self.tip(q, L)
+        rows = len(valid)
+
+        def full(values: Array) -> Array:
+            out = np.full((rows,) + values.shape[1:], np.nan)
+            out[rows_valid] = values
+            return out
+
+        cols: dict[str, Array] = {"t": np.asarray(recording.t, float)}
+        for i in range(n):
+            cols.update(zip(schema.est_q(i + 1), full(q[:, i]).T, strict=True))
+        for i in range(n):
+            cols[schema.est_drift(i + 1)] = full(x[:, 2 * n + i])
+        cols.update(zip(schema.TIP, full(tip).T, strict=True))
+        std = None if covs is None else np.sqrt(np.diagonal(covs, axis1=1, axis2=2))
+        for i in range(n):
+            q_std = np.full((len(t), 2), np.nan) if std is None else std[:, 2 * i : 2 * i + 2]
+            cols.update(zip(schema.est_q_std(i + 1), full(q_std).T, strict=True))
+        for i in range(n):
+            d_std = np.full(len(t), np.nan) if std is None else std[:, 2 * n + i]
+            cols[schema.est_drift_std(i + 1)] = full(d_std)
+        if L is not None:
+            for i in range(n):
+                cols[schema.est_length(i + 1)] = full(L[:, i])
+        if self._torsion:
+            for i in range(n):
+                cols[schema.imu_diagnostic(i + 1, "torsion")] = full(x[:, 3 * n + i])
+        cols[schema.VALID] = valid.astype(float)
+        if len(t):
+            self._state = replace(
+                self._state,
+                k=len(t) - 1,
+                t=float(t[-1]),
+                q=q[-1].copy(),
+                drift=x[-1, 2 * n : 3 * n].copy(),
+                torsion=x[-1, 3 * n : 4 * n].copy() if self._torsion else None,
+            )
+        return pd.DataFrame(cols)
 
 
 #: ``map_chunks(fn, tasks) -> list`` of :meth:`SmootherEstimator.run`.
@@ -1105,10 +1298,8 @@ def gauss_newton(
 
 
 def _scaled(delta: gtsam.VectorValues, factor: float) -> gtsam.VectorValues:
-    out = gtsam.VectorValues()
-    for key in delta.keys():
-        out.insert(key, factor * delta.at(key))
-    return out
+    # (VectorValues has no keys() in the Python binding: the loop this was would raise)
+    return delta.scale(factor)
 
 
 def _subset(values: gtsam.Values, keys: list[int]) -> gtsam.Values:
