@@ -200,3 +200,24 @@ def test_twist_slope_is_the_derivative(rng):
     down = _reading_twist(remove_drift(M, g, theta - h))
     np.testing.assert_allclose(d, (up - down) / (2 * h), atol=TOL_JACOBIAN)
     np.testing.assert_allclose(r, _reading_twist(remove_drift(M, g, theta)), atol=TOL_TWINS)
+
+
+def test_the_check_thins_long_recordings_in_blocks():
+    """A long recording is thinned to blocks of consecutive frames, not every k-th frame: with
+    one or two frames per drift window each window's drift fitted them exactly and the twist
+    came out anything with a std of 0 (every 20th frame here: -0.83 +/- 0.0 deg; on the bench's
+    2.5 h recording a false -66 +/- 0.0 deg mismatch)."""
+    from pcc_estimation.calibration.self_twist import DEFAULT_WINDOW_S, _motion_frames
+
+    rec = simulate_recording(
+        dataclasses.replace(
+            SCENARIOS["seed-static"], duration=400.0, hold=40.0, raw=False, mocap=False
+        )
+    )
+    use = _motion_frames(rec, 400)
+    assert len(use) <= 400
+    per_window = np.bincount(np.floor((rec.t[use] - rec.t[use[0]]) / DEFAULT_WINDOW_S).astype(int))
+    assert np.median(per_window[per_window > 0]) >= 8
+    check = twist_mismatch(rec, calibrate(rec), max_frames=400)
+    assert not check.flagged.any()
+    assert np.degrees(check.std[1]) > 0.05  # an honest uncertainty, not a degenerate fit

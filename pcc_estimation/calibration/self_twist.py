@@ -233,9 +233,17 @@ def _fit_twist(
     return psi, std, theta, math.degrees(math.sqrt(float(np.mean(r * r))))
 
 
-def _motion_frames(recording: Recording, max_frames: int) -> NDArray[np.int_]:
+def _motion_frames(
+    recording: Recording, max_frames: int, window_s: float = DEFAULT_WINDOW_S
+) -> NDArray[np.int_]:
     """Indices of the valid frames after the straight window, thinned to at most
-    ``max_frames``."""
+    ``max_frames`` in blocks of consecutive frames spread over the recording.
+
+    Blocks, not every k-th frame: the drift is fitted linear in each ``window_s`` window, so a
+    window needs many frames. Every k-th frame of a long recording left one or two per window
+    (2.5 h at 20 Hz thinned to 5000 frames: one every 1.8 s), each window's drift then fitted
+    its frames exactly, and the twist came out anything with a std of ~0 (a false -66 +/- 0.0 deg
+    mismatch on the seed's protocol)."""
     use = np.flatnonzero(
         recording.valid & (recording.t > recording.meta.calibration.straight_until)
     )
@@ -244,8 +252,15 @@ def _motion_frames(recording: Recording, max_frames: int) -> NDArray[np.int_]:
             f"{recording.source}: self-calibration: {len(use)} valid frames after the straight "
             "window, need at least 100 of varied motion"
         )
-    stride = max(1, math.ceil(len(use) / max_frames))
-    return use[::stride]
+    if len(use) <= max_frames:
+        return use
+    t = recording.t[use]
+    rate = 1.0 / max(float(np.median(np.diff(t))), 1e-9)
+    # four drift windows per block; at least 10 blocks so that the motion's variety is sampled
+    block = int(min(max(4.0 * window_s * rate, 8.0), max_frames / 10.0))
+    blocks = max(1, max_frames // max(block, 1))
+    starts = np.linspace(0, len(use) - block, blocks).astype(int)
+    return use[(starts[:, None] + np.arange(block)[None, :]).ravel()]
 
 
 def _fit_chain(
@@ -254,7 +269,7 @@ def _fit_chain(
     """Twists (n,) and each one's std relative to the IMU below (n,), rad, the RMS twist left
     (n,), deg, base to tip with IMU 1 held (the gauge), the frames used (K,) and their ``q``
     (K, n, 2), rad."""
-    use = _motion_frames(recording, max_frames)
+    use = _motion_frames(recording, max_frames, window_s)
     win = _Windows.of(recording.t[use], window_s)
     R_rep = recording.R_imu()[use]
     sigma = orientation_sigma(cal)
