@@ -34,6 +34,7 @@ __all__ = [
     "atomic_path",
     "atomic_write_text",
     "atomic_to_csv",
+    "append_csv",
     "atomic_write",
 ]
 
@@ -165,6 +166,18 @@ def atomic_to_csv(frame: Any, path: PathLike, **to_csv: Any) -> Path:
     return Path(path)
 
 
+def append_csv(frame: Any, fh: Any, header: bool) -> None:
+    """Append ``frame``'s rows to the binary file ``fh`` (and its header first, ``header``):
+    the bytes ``frame.to_csv(index=False)`` would write, by the writer of
+    :func:`atomic_to_csv`, so the pieces of a table appended in turn make the file of the
+    whole table."""
+    cols = _plain_csv_columns(frame)
+    if cols is None:
+        fh.write(frame.to_csv(index=False, header=header).encode())
+    else:
+        _write_csv_rows(cols, [str(c) for c in frame.columns], fh, header=header)
+
+
 def atomic_write(path: PathLike, write: Callable[[Path], object]) -> Path:
     """Call ``write(tmp)`` and move ``tmp`` to ``path`` atomically (:func:`atomic_path`)."""
     with atomic_path(path) as tmp:
@@ -238,16 +251,20 @@ def _arrow_strings(a: Any) -> Any:
     return s
 
 
-def _write_csv_rows(cols: list[Any], names: list[str], fh: Any, arrow: bool = True) -> None:
-    """Write the header and the rows of ``cols`` to the binary file ``fh``, in chunks (with
-    pyarrow where ``arrow`` and it is installed)."""
+def _write_csv_rows(
+    cols: list[Any], names: list[str], fh: Any, arrow: bool = True, header: bool = True
+) -> None:
+    """Write the header (unless not ``header``: more rows of a file begun) and the rows of
+    ``cols`` to the binary file ``fh``, in chunks (with pyarrow where ``arrow`` and it is
+    installed)."""
     pc = None
     if arrow:
         try:
             import pyarrow.compute as pc
         except ImportError:  # not a dependency: the pure-Python rows are exact too
             pc = None
-    fh.write((",".join(names) + "\n").encode())
+    if header:
+        fh.write((",".join(names) + "\n").encode())
     n = len(cols[0])
     for k in range(0, n, _CHUNK_ROWS):
         part = [c[k : k + _CHUNK_ROWS] for c in cols]

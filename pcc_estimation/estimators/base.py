@@ -264,18 +264,31 @@ class Estimator(ABC):
 
     def lengths_of_batch(self, recording: Recording, q: NDArray[np.float64]) -> Any:
         """Per-frame segment lengths (F, n) for a vectorised ``run`` of a static estimator, or
-        None when tendons are not used (the same numbers as :meth:`step`)."""
+        None when tendons are not used (the same numbers as :meth:`step`, which keeps the last
+        length where a frame reads none: the length state is advanced to the last frame's)."""
         tendons = recording.tendon_lengths()
-        if not self.uses_tendons or tendons is None:
+        if not self.uses_tendons or tendons is None or self._lengths is None:
             return None
         cal = self.calibration
-        return batch_lengths(cal.tendons, tendons, q, cal.lengths, self.params)
+        L = batch_lengths(cal.tendons, tendons, q, cal.lengths, self.params, self._lengths.L)
+        if len(L):
+            # The static estimators read only L from the state (their lengths are per frame).
+            self._lengths = replace(self._lengths, L=L[-1].copy())
+        return L
+
+    @property
+    def resumable(self) -> bool:
+        """True when consecutive ``run(piece, resume=True)`` equal one run (see :meth:`run`);
+        False where a run needs the whole recording at once."""
+        return True
 
     def run(
         self,
         recording: Recording,
         calibration: Calibration | None = None,
         progress: bool | Progress = False,
+        *,
+        resume: bool = False,
     ) -> pd.DataFrame:
         """Estimate every frame of a recording (resets first), one row per input frame.
 
@@ -287,19 +300,36 @@ class Estimator(ABC):
         progress : bool or Progress
             Report progress on stderr (:mod:`~pcc_estimation.progress`): True, under the
             estimator's name; a ``Progress``, into it (the caller's label, start and end lines).
+        resume : bool
+            Continue from the current state instead of resetting (``calibration`` is then that
+            of the last :meth:`reset`, and must be None): ``recording`` is the next piece of
+            one recording (its frames after those already run), and the pieces' rows, one
+            after the other, are the rows of one run over the whole (where :attr:`resumable`).
 
         Returns
         -------
         pandas.DataFrame
             Estimate format (recording-format.md), same ``t`` as the input; invalid rows NaN.
         """
-        self.reset(calibrate(recording) if calibration is None else calibration)
+        self._begin(recording, calibration, resume)
         frames = frames_of(recording)
         if isinstance(progress, Progress):
             frames = progress.wrap(frames)
         elif progress:
             frames = track(frames, self.name, len(recording))
         return pd.DataFrame([self.step(f).row() for f in frames])
+
+    def _begin(
+        self, recording: Recording, calibration: Calibration | None, resume: bool
+    ) -> Calibration:
+        """Reset for :meth:`run` (or keep the state, ``resume``); the calibration in use."""
+        if not resume:
+            self.reset(calibrate(recording) if calibration is None else calibration)
+        elif calibration is not None:
+            raise ValueError(f"{self.name}: run(resume=True) keeps the last reset's calibration")
+        elif not self.resumable:
+            raise ValueError(f"{self.name}: this configuration cannot run a recording in pieces")
+        return self.calibration
 
     def _configure(self, calibration: Calibration) -> None:
         """Set what is derived once from the calibration and the parameters (constants of the

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import schema
-from ..calibration import Calibration, calibrate
+from ..calibration import Calibration
 from ..model.pcc import segment_pose_single
 from ..model.so3 import sinc
 from ..recording import Recording
@@ -81,12 +81,11 @@ class _ChainEstimator(Estimator):
         raise NotImplementedError
 
     def _start_batch(
-        self, recording: Recording, calibration: Calibration | None
+        self, recording: Recording, calibration: Calibration | None, resume: bool = False
     ) -> tuple[Calibration, Array, Array]:
-        """Reset for a vectorised ``run``: calibration, world orientations (F, n, 3, 3), valid
-        mask (F,)."""
-        cal = calibrate(recording) if calibration is None else calibration
-        self.reset(cal)
+        """Reset for a vectorised ``run`` (or keep the state, ``resume``): calibration, world
+        orientations (F, n, 3, 3), valid mask (F,)."""
+        cal = self._begin(recording, calibration, resume)
         R_W_imu, ok = _world_orientations(recording, cal)
         return cal, R_W_imu, ok
 

@@ -301,9 +301,12 @@ class ClosedFormEstimator(_ChainEstimator):
         recording: Recording,
         calibration: Calibration | None = None,
         progress: bool | Progress = False,
+        *,
+        resume: bool = False,
     ):
-        """Vectorised over frames; same numbers as stepping frame by frame."""
-        cal, R_W_imu, ok = self._start_batch(recording, calibration)
+        """Vectorised over frames; same numbers as stepping frame by frame (``resume``: as
+        :meth:`Estimator.run`)."""
+        cal, R_W_imu, ok = self._start_batch(recording, calibration, resume)
         F, n = len(recording), cal.n
         q = np.full((F, n, 2), np.nan)
         drift = np.full((F, n), np.nan)

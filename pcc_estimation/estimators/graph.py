@@ -23,7 +23,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import schema
-from ..calibration import Calibration, calibrate
+from ..calibration import Calibration
 from ..errors import UsageError
 from ..progress import Progress
 from ..recording import Recording
@@ -447,6 +447,11 @@ class SmootherEstimator(_FactorGraphBase):
         smoother = gtsam.IncrementalFixedLagSmoother(self.params.lag, isam)
         return replace(base, smoother=smoother)
 
+    @property
+    def resumable(self) -> bool:
+        """False with ``batch=True``: the one smoothed solve needs the whole recording."""
+        return not self.params.batch
+
     def _step(
         self, state: GraphState, t: float, R_W_imu: Array, tendons: TendonReading | None = None
     ) -> tuple[GraphState, Estimate]:
@@ -497,12 +502,14 @@ class SmootherEstimator(_FactorGraphBase):
         recording: Recording,
         calibration: Calibration | None = None,
         progress: bool | Progress = False,
+        *,
+        resume: bool = False,
     ) -> pd.DataFrame:
-        """Fixed-lag: frame by frame as live. ``batch=True``: one smoothed solve."""
+        """Fixed-lag: frame by frame as live (``resume``: as :meth:`Estimator.run`).
+        ``batch=True``: one smoothed solve of the whole recording."""
         if not self.params.batch:
-            return super().run(recording, calibration, progress)
-        cal = calibrate(recording) if calibration is None else calibration
-        self.reset(cal)
+            return super().run(recording, calibration, progress, resume=resume)
+        cal = self._begin(recording, calibration, resume)
         state = self._state
         R_all = recording.R_imu()
         # Warm start: the closed form gives every frame's q and drift in one vectorised pass.

@@ -223,10 +223,17 @@ def update_lengths_coupled(
 
 
 def batch_lengths(
-    tc: TendonCalibration, lengths: Array, q_hat: Array, nominal: Array, params: TendonParams
+    tc: TendonCalibration,
+    lengths: Array,
+    q_hat: Array,
+    nominal: Array,
+    params: TendonParams,
+    last: Array | None = None,
 ) -> Array:
     """Per-frame (unfiltered) lengths of many frames: (F, m) tendons, (F, n, 2) q -> (F, n),
-    the numbers :func:`update_lengths` gives frame by frame."""
+    the numbers :func:`update_lengths` gives frame by frame from ``last`` (n,), m, the lengths
+    before the first of these frames (default ``nominal``, the declared lengths: a run's
+    start)."""
     F = len(q_hat)
     nominal = np.asarray(nominal, dtype=float)
     out = np.broadcast_to(nominal, (F, len(nominal))).copy()
@@ -271,4 +278,4 @@ def batch_lengths(
             seen[rows] = covered
     # A frame without a complete reading keeps the last length, as update_lengths does.
     frame = pd.DataFrame(np.where(seen, out, np.nan))
-    return frame.ffill().fillna(pd.Series(nominal)).to_numpy()
+    return frame.ffill().fillna(pd.Series(nominal if last is None else last)).to_numpy()

@@ -14,7 +14,8 @@ below :data:`ABSURD` in magnitude for its kind (``1e308`` is bad input, not a va
 The package: :mod:`.checks` (:class:`RecordingError`, the plausibility limits, the quaternion
 faults, the columns read), :mod:`.meta` (``meta.json``: :class:`Meta` and its parts,
 :func:`read_meta`), :mod:`.frames` (``frames.csv``: :class:`Recording`, :func:`read_recording`,
-:func:`write_recording`), :mod:`.mocap_only` (motion capture without IMUs, read only to
+:func:`write_recording`), :mod:`.chunks` (``frames.csv`` read and validated in chunks of rows,
+the same checks and messages: :class:`FrameChunks`), :mod:`.mocap_only` (motion capture without IMUs, read only to
 synthesise IMUs from it: :func:`read_mocap_recording`). Every public name is importable from
 ``pcc_estimation.recording``.
 """
@@ -36,6 +37,7 @@ from .checks import (
     quaternions_good_single,
     read_column,
 )
+from .chunks import CHUNK_ROWS, FrameChunks
 from .frames import BadRow as BadRow
 from .frames import Recording, read_recording, write_recording
 from .meta import (
@@ -61,6 +63,8 @@ __all__ = [
     "CalibrationSpec",
     "Meta",
     "Recording",
+    "FrameChunks",
+    "CHUNK_ROWS",
     "read_meta",
     "read_recording",
     "write_recording",

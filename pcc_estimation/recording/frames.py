@@ -206,19 +206,29 @@ def mc_pose(
 
 class _BadRows:
     """The first problem of each bad row, in the order found; raises on the first unless
-    ``skip_bad`` (then the row is kept in place and marked invalid)."""
+    ``skip_bad`` (then the row is kept in place and marked invalid).
 
-    def __init__(self, skip_bad: bool, source: str) -> None:
+    ``offset`` is the number of data rows before these (a chunk of a longer file: rows are
+    named by their place in the file). ``stage`` is set by each check as it runs (the order of
+    :func:`_validate`), so that a reader of chunks can tell which of its chunks' first
+    problems the reader of the whole file would have met first (``first_stage``)."""
+
+    def __init__(self, skip_bad: bool, source: str, offset: int = 0) -> None:
         self.skip_bad = skip_bad
         self.source = source
-        self.rows: dict[int, BadRow] = {}  # 0-based row -> first problem
+        self.offset = offset
+        self.rows: dict[int, BadRow] = {}  # 0-based row of these -> first problem
+        self.stage = 0
+        self.first_stage: int | None = None  # the stage of the first problem found
 
     def mark(self, rows: NDArray[np.intp], column: str, reason_of: Callable[[int], str]) -> None:
         """Record ``reason_of(r)`` for each row ``r`` that has no problem yet."""
         for r in rows:
             r = int(r)
             if r not in self.rows:
-                self.rows[r] = BadRow(r + 1, column, reason_of(r))
+                self.rows[r] = BadRow(self.offset + r + 1, column, reason_of(r))
+                if self.first_stage is None:
+                    self.first_stage = self.stage
                 if not self.skip_bad:
                     raise _err(self.source, str(self.rows[r]))
 
@@ -230,27 +240,42 @@ class _BadRows:
 def _validate(meta: Meta, raw: pd.DataFrame, skip_bad: bool, source: str) -> Recording:
     """The checks of :meth:`Recording.from_frames`, in order: columns, cells, quaternions, time,
     then the rate and the calibration window over the valid rows."""
-    n = meta.robot.n
     _check_columns(meta, raw, source)
-    frames = raw.copy()
     bad = _BadRows(skip_bad, source)
+    rec, _ = _validate_rows(meta, raw, bad)
+    _check_rate_and_calibration(meta, rec.t[rec.valid], source)
+    return rec
+
+
+def _validate_rows(
+    meta: Meta, raw: pd.DataFrame, bad: _BadRows, last_t: float = -np.inf
+) -> tuple[Recording, float]:
+    """The row checks of :func:`_validate` (cells, quaternions, time order after ``last_t``,
+    the last valid time before these rows, s), each a stage of ``bad`` (0: cells, 1: time,
+    1 + i: IMU i's quaternions, n + 2: time order).
+
+    Returns the rows as a recording (bad rows invalid) and the last valid time, s."""
+    n = meta.robot.n
+    frames = raw.copy()
     _check_cells(meta.robot, frames, bad)
     t = frames[schema.T].to_numpy(float)
+    bad.stage = 1
     bad.mark(np.flatnonzero(~np.isfinite(t)), schema.T, lambda r: "missing or non-finite time")
     quat = _read_quaternions(frames, n, bad)
-    _check_time_order(t, bad)
+    bad.stage = n + 2
+    last_t = _check_time_order(t, bad, last_t)
     valid = bad.good(len(frames))
     quat[~valid] = np.nan
-    _check_rate_and_calibration(meta, t[valid], source)
-    return Recording(
+    rec = Recording(
         meta=meta,
         t=t,
         quat_wxyz=quat,
         frames=frames,
         valid=valid,
         bad_rows=tuple(bad.rows[r] for r in sorted(bad.rows)),
-        source=source,
+        source=bad.source,
     )
+    return rec, last_t
 
 
 def _check_columns(meta: Meta, raw: pd.DataFrame, source: str) -> None:
@@ -313,6 +338,7 @@ def _read_quaternions(frames: pd.DataFrame, n: int, bad: _BadRows) -> NDArray[np
     """Unit IMU quaternions, shape (frames, n, 4); NaN where a report is bad (marked)."""
     quat = np.empty((len(frames), n, 4))
     for i in range(1, n + 1):
+        bad.stage = 1 + i
         cols = imu_columns(i)
         qi = frames[cols].to_numpy(float)
         faults = quaternion_faults(qi)
@@ -328,9 +354,9 @@ def _read_quaternions(frames: pd.DataFrame, n: int, bad: _BadRows) -> NDArray[np
     return quat
 
 
-def _check_time_order(t: NDArray[np.float64], bad: _BadRows) -> None:
-    """Strictly increasing time over the rows kept so far."""
-    last = -np.inf
+def _check_time_order(t: NDArray[np.float64], bad: _BadRows, last: float = -np.inf) -> float:
+    """Strictly increasing time over the rows kept so far, after ``last`` (the last valid time
+    before these rows, s); returns the last valid time of these, s."""
     for r in np.flatnonzero(bad.good(len(t))):
         if t[r] <= last:
             bad.mark(
@@ -342,6 +368,7 @@ def _check_time_order(t: NDArray[np.float64], bad: _BadRows) -> None:
             )
         else:
             last = t[r]
+    return float(last)
 
 
 def _check_rate(rate_hz: float, tv: NDArray[np.float64], source: str) -> None:
