@@ -188,4 +188,10 @@ class ReferenceEstimator(_ChainEstimator):
             th = prev if abs(d) <= band else prev + (d - band if d > 0 else d + band)
             q = np.array(rotation_to_q(remove_drift(M, g, th), s)[0])
         col = partial(schema.seg_diagnostic, i + 1)
-        return q, th, {col("iterations"): it, col("residual"): res, col("converged"): float(ok)}
+        # A float like every estimate column: as an int, the column's CSV text ("23" or
+        # "23.0") would depend on whether any row of the table is invalid (NaN).
+        return (
+            q,
+            th,
+            {col("iterations"): float(it), col("residual"): res, col("converged"): float(ok)},
+        )

@@ -36,9 +36,11 @@ from .meta import _decode_problem, _err, read_meta
 
 __all__ = ["CHUNK_ROWS", "FrameChunks"]
 
-#: Frames per chunk by default: 65,536 frames of a 2-segment recording are about 7 MB of CSV
-#: and a few tens of MB in memory while they are estimated.
-CHUNK_ROWS = 65536
+#: Frames per chunk by default. Measured on `pcc reprocess --estimator closed-form` of 2.5 h at
+#: 20 Hz (2 segments, 180,001 frames): 8192 frames a chunk peak at 205 MB (145 MB of it the
+#: imports) in 4.0 s; 65,536 at 360 MB in 5.1 s (the larger arrays fall out of the caches);
+#: 1024 at 176 MB in 6.6 s (pandas' cost per chunk).
+CHUNK_ROWS = 8192
 
 
 class _Prefix(io.RawIOBase):
