@@ -23,12 +23,17 @@ from .estimators import frames_of, make_estimator
 from .recording import Recording, read_recording, write_recording
 from .simulate import SCENARIOS, Scenario, resize_scenario, simulate_recording
 
-__all__ = ["run_bench", "bench_rows", "segment_rows"]
+__all__ = ["run_bench", "bench_rows", "segment_rows", "memory_rows", "write_long_recording"]
 
 LONG_S = 2.5 * 3600.0  # the seed's static experiment: nine poses of 15 min
 SEGMENTS = (2, 4, 8)  # the scaling rows: up to the 8 IMUs of real arms
 SEGMENT_RATE_HZ = 35.0  # the public 8-BNO055 bag's rate
 SEGMENT_LENGTH_M = 0.1  # per segment
+# The memory rows' recordings: (hours, Hz), the last far longer than memory would hold whole.
+MEMORY_RUNS = ((1 / 6, 20.0), (2.5, 20.0), (24.0, 100.0))
+MEMORY_RUNS_QUICK = ((1 / 6, 20.0), (0.5, 100.0))
+# ... and which of them are also run in one piece (read whole: the peak grows with the length).
+ONE_PIECE_MAX_FRAMES = 400_000
 
 
 def _scenario(duration: float) -> Scenario:
@@ -145,6 +150,7 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
             }
         )
         rows += _whole_process_rows(path, label, repeats=1 if quick else 3)
+    rows += memory_rows(MEMORY_RUNS_QUICK if quick else MEMORY_RUNS)
     return pd.DataFrame(rows)
 
 
@@ -205,6 +211,112 @@ def _whole_process_rows(path: str, label: str, repeats: int) -> list[dict[str, o
             f"(CPU {whole_cpu / base_cpu:.2f})",
         },
     ]
+
+
+def write_long_recording(path: str, hours: float, rate_hz: float, block_s: float = 3600.0) -> int:
+    """Write a recording of ``hours`` at ``rate_hz`` (the bench's 2-segment static scenario)
+    into folder ``path`` without holding it: one block of ``block_s`` simulated, then its
+    frames after the first repeated with the time shifted (each repeat a drift jump where the
+    block's drift ends; the rate and the estimators' work per frame as in a real recording).
+
+    Returns
+    -------
+    int
+        Frames written.
+    """
+    block_s = min(block_s, 3600.0 * hours)
+    sc = replace(_scenario(block_s), rate_hz=rate_hz)
+    rec = simulate_recording(sc)
+    meta = replace(rec.meta, name=f"bench-{hours:g}h-{rate_hz:g}hz")
+    write_recording(path, meta, rec.frames, force=True)
+    csv = os.path.join(path, "frames.csv")
+    with open(csv, "rb") as fh:
+        lines = fh.read().split(b"\n")[2:-1]  # the rows after the header and the first frame
+    rests = [line[line.index(b",") :] for line in lines]
+    t = rec.t[1:]
+    del rec, lines
+    total = round(3600.0 * hours * rate_hz) + 1
+    written = len(t) + 1
+    with open(csv, "ab") as fh:
+        k = 1
+        while written < total:
+            take = min(len(t), total - written)
+            stamps = [b"%.12g" % v for v in (t[:take] + k * block_s).tolist()]
+            fh.write(b"\n".join(map(bytes.__add__, stamps, rests[:take])) + b"\n")
+            written += take
+            k += 1
+    return written
+
+
+def _peak_mb(argv: list[str]) -> float:
+    """Peak resident memory of the process ``argv`` (it and nothing else: a fresh
+    interpreter forks it), MB."""
+    probe = (
+        "import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, "
+        "stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL); "
+        "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", probe, *argv], check=True, capture_output=True, text=True
+    )
+    return int(done.stdout.split()[-1]) / 1024.0  # ru_maxrss is in KiB on Linux
+
+
+# The reprocess of one piece, as before chunks: the recording read whole, one run, one write.
+_ONE_PIECE = """
+import sys
+from pcc_estimation.calibration import calibrate
+from pcc_estimation.estimators import make_estimator
+from pcc_estimation.output import atomic_to_csv
+from pcc_estimation.recording import read_recording
+rec = read_recording(sys.argv[1])
+atomic_to_csv(make_estimator("closed-form").run(rec, calibrate(rec)), sys.argv[2], index=False)
+"""
+
+
+def memory_rows(runs: tuple[tuple[float, float], ...] = MEMORY_RUNS) -> list[dict[str, object]]:
+    """Peak memory of ``pcc reprocess --estimator closed-form`` (chunks of the default size) on
+    recordings of each ``(hours, Hz)`` of ``runs`` (:func:`write_long_recording`), and of the
+    same reprocess in one piece where it has at most ``ONE_PIECE_MAX_FRAMES`` frames, MB.
+
+    Returns
+    -------
+    list of dict
+        Rows of the bench table; the notes give the frames, the CSV size and the wall time.
+    """
+    rows: list[dict[str, object]] = []
+    for hours, rate in runs:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "rec")
+            frames = write_long_recording(path, hours, rate)
+            size = os.path.getsize(os.path.join(path, "frames.csv")) / 1e6
+            out = os.path.join(tmp, "estimate.csv")
+            cmd = [sys.executable, "-m", "pcc_estimation.cli", "reprocess", path]
+            cmd += ["--estimator", "closed-form", "--out", out, "--quiet", "--force"]
+            t0 = time.perf_counter()
+            peak = _peak_mb(cmd)
+            wall = time.perf_counter() - t0
+            length = f"{hours * 60:g} min" if hours < 1 else f"{hours:g} h"
+            label = f"{length} at {rate:g} Hz ({frames:,} frames, {size:,.0f} MB of CSV)"
+            rows.append(
+                {
+                    "measurement": f"pcc reprocess peak memory, {label}",
+                    "value": peak,
+                    "unit": "MB",
+                    "note": f"closed-form, in chunks; {wall:.0f} s",
+                }
+            )
+            if frames <= ONE_PIECE_MAX_FRAMES:
+                whole = _peak_mb([sys.executable, "-c", _ONE_PIECE, path, out])
+                rows.append(
+                    {
+                        "measurement": "  the same in one piece (read whole, one run)",
+                        "value": whole,
+                        "unit": "MB",
+                        "note": "the recording and the estimate in memory at once",
+                    }
+                )
+    return rows
 
 
 def _graph_rows(quick: bool) -> list[dict[str, object]]:

@@ -247,13 +247,14 @@ class _MotionSpool:
 
         self.fh.flush()
         stride = max(1, math.ceil(self.count / CHECK_MAX_FRAMES))
-        if self.count:
-            data = np.memmap(self.fh, dtype=float, mode="r", shape=(self.count, self.width))
-            rows = np.array(data[::stride])
-            del data
-        else:
-            rows = np.empty((0, self.width))
-        k = len(rows)
+        row = 8 * self.width
+        k = len(range(0, self.count, stride))
+        rows = np.empty((k, self.width))
+        # One read per frame kept: a memory map would count the pages around each (the
+        # kernel's read-ahead), most of the spool, in this process's memory.
+        for j, index in enumerate(range(0, self.count, stride)):
+            self.fh.seek(index * row)
+            rows[j] = np.frombuffer(self.fh.read(row), dtype=float)
         return Recording(
             meta=self.meta,
             t=rows[:, 0].copy(),

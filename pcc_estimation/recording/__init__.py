@@ -15,9 +15,9 @@ The package: :mod:`.checks` (:class:`RecordingError`, the plausibility limits, t
 faults, the columns read), :mod:`.meta` (``meta.json``: :class:`Meta` and its parts,
 :func:`read_meta`), :mod:`.frames` (``frames.csv``: :class:`Recording`, :func:`read_recording`,
 :func:`write_recording`), :mod:`.chunks` (``frames.csv`` read and validated in chunks of rows,
-the same checks and messages: :class:`FrameChunks`), :mod:`.mocap_only` (motion capture without IMUs, read only to
-synthesise IMUs from it: :func:`read_mocap_recording`). Every public name is importable from
-``pcc_estimation.recording``.
+the same checks and messages: :class:`FrameChunks`), :mod:`.mocap_only` (motion capture
+without IMUs, read only to synthesise IMUs from it: :func:`read_mocap_recording`). Every
+public name is importable from ``pcc_estimation.recording``.
 """
 
 from __future__ import annotations

@@ -8,7 +8,8 @@ first problem: the whole-file reader checks every cell before any quaternion and
 quaternion before the time order, so a chunk's first problem is final only if it is a bad cell;
 any other is kept while the rest of the file is checked for one the whole-file reader would have
 met first. The rate and the calibration window are checked over the valid rows once all are
-read (the valid times are kept for the rate's median: 8 bytes a frame).
+read: the median interval from the distinct intervals and their counts (a few values for a
+recording at a steady rate; the valid times themselves are not kept).
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ from .frames import (
     BadRow,
     Recording,
     _BadRows,
+    _check_calibration_frames,
     _check_columns,
-    _check_rate_and_calibration,
+    _check_interval,
     _validate_rows,
 )
 from .meta import _decode_problem, _err, read_meta
@@ -145,7 +147,12 @@ class FrameChunks:
         self._size = size
         self._raw: Iterator[pd.DataFrame] | None = None
         self._handle: Any = None
-        self._valid_t: list[NDArray[np.float64]] = []
+        # The intervals between valid frames, distinct values and counts (the rate's median).
+        self._intervals = np.empty(0)
+        self._counts = np.empty(0, dtype=np.int64)
+        self._valid = 0
+        self._prev_valid_t = -np.inf
+        self._calibration_frames = False  # a valid frame in the straight window
         self._last_t = -np.inf
         self._first: tuple[int, BadRow] | None = None  # without skip_bad: (stage, problem)
         self._done = False
@@ -203,17 +210,43 @@ class FrameChunks:
                     self._first = (stage, first)
                 if self._first[0] == 0:  # a bad cell: nothing after it is met first
                     raise _err(self.source, str(self._first[1]))
-        self._valid_t.append(rec.t[rec.valid])
+        self._count_intervals(rec.t[rec.valid])
         return rec
+
+    def _count_intervals(self, tv: NDArray[np.float64]) -> None:
+        """Add the intervals of valid times ``tv``, s (from the last valid frame before)."""
+        if not len(tv):
+            return
+        straight = self.meta.calibration.straight_until
+        self._calibration_frames |= bool(tv[0] <= straight)  # times increase: the first says
+        dt = np.diff(tv) if self._valid == 0 else np.diff(tv, prepend=self._prev_valid_t)
+        self._valid += len(tv)
+        self._prev_valid_t = float(tv[-1])
+        values, inverse = np.unique(np.concatenate([self._intervals, dt]), return_inverse=True)
+        weights = np.concatenate([self._counts, np.ones(len(dt), dtype=np.int64)])
+        self._intervals = values
+        self._counts = np.bincount(inverse.reshape(-1), weights=weights).astype(np.int64)
+
+    def _median_interval(self) -> float:
+        """``np.median(np.diff(valid t))`` from the counted intervals, s (the same float)."""
+        total = int(self._counts.sum())
+        ends = np.cumsum(self._counts)
+
+        def nth(k: int) -> float:  # the k-th smallest interval, 0-based
+            return float(self._intervals[int(np.searchsorted(ends, k, side="right"))])
+
+        if total % 2:
+            return nth(total // 2)
+        return float(np.mean(np.array([nth(total // 2 - 1), nth(total // 2)])))
 
     def _end(self) -> None:
         """After the last chunk: the first problem, else the rate and calibration window."""
         self._done = True
         if self._first is not None:
             raise _err(self.source, str(self._first[1]))
-        tv = np.concatenate(self._valid_t) if self._valid_t else np.empty(0)
-        self._valid_t = [tv]
-        _check_rate_and_calibration(self.meta, tv, self.source)
+        if self._valid >= 3:
+            _check_interval(self.meta.rate_hz, self._median_interval(), self.source)
+        _check_calibration_frames(self.meta, self._calibration_frames, self.source)
 
     def __iter__(self) -> Iterator[Recording]:
         while (raw := self._next_raw()) is not None:

@@ -374,21 +374,30 @@ def _check_time_order(t: NDArray[np.float64], bad: _BadRows, last: float = -np.i
 def _check_rate(rate_hz: float, tv: NDArray[np.float64], source: str) -> None:
     """The valid frames' median interval agrees with ``rate_hz``."""
     if len(tv) >= 3:
-        dt = float(np.median(np.diff(tv)))
-        expected = 1.0 / rate_hz
-        if abs(dt - expected) > _RATE_TOLERANCE * expected:
-            raise _err(
-                source,
-                f"column t: median frame interval {dt:.6g} s disagrees with meta.json rate_hz "
-                f"{rate_hz:g} (expected {expected:.6g} s)",
-            )
+        _check_interval(rate_hz, float(np.median(np.diff(tv))), source)
+
+
+def _check_interval(rate_hz: float, dt: float, source: str) -> None:
+    """The median frame interval ``dt``, s, agrees with ``rate_hz``."""
+    expected = 1.0 / rate_hz
+    if abs(dt - expected) > _RATE_TOLERANCE * expected:
+        raise _err(
+            source,
+            f"column t: median frame interval {dt:.6g} s disagrees with meta.json rate_hz "
+            f"{rate_hz:g} (expected {expected:.6g} s)",
+        )
 
 
 def _check_rate_and_calibration(meta: Meta, tv: NDArray[np.float64], source: str) -> None:
     """The valid frames' median interval agrees with ``rate_hz``, and some are in the
     calibration window."""
     _check_rate(meta.rate_hz, tv, source)
-    if not np.any(tv <= meta.calibration.straight_until):
+    _check_calibration_frames(meta, bool(np.any(tv <= meta.calibration.straight_until)), source)
+
+
+def _check_calibration_frames(meta: Meta, any_valid: bool, source: str) -> None:
+    """Some valid frame (``any_valid``) is in the straight calibration window."""
+    if not any_valid:
         raise _err(
             source,
             f"no valid frame at t <= calibration.straight_until "
