@@ -31,7 +31,7 @@ SEGMENT_RATE_HZ = 35.0  # the public 8-BNO055 bag's rate
 SEGMENT_LENGTH_M = 0.1  # per segment
 # The memory rows' recordings: (hours, Hz), the last far longer than memory would hold whole.
 MEMORY_RUNS = ((1 / 6, 20.0), (2.5, 20.0), (24.0, 100.0))
-MEMORY_RUNS_QUICK = ((1 / 6, 20.0), (0.5, 100.0))
+MEMORY_RUNS_QUICK = ((1 / 6, 20.0),)
 # ... and which of them are also run in one piece (read whole: the peak grows with the length).
 ONE_PIECE_MAX_FRAMES = 400_000
 
@@ -150,7 +150,7 @@ def bench_rows(quick: bool = False) -> pd.DataFrame:
             }
         )
         rows += _whole_process_rows(path, label, repeats=1 if quick else 3)
-    rows += memory_rows(MEMORY_RUNS_QUICK if quick else MEMORY_RUNS)
+    rows += memory_rows(MEMORY_RUNS_QUICK, one_piece=False) if quick else memory_rows()
     return pd.DataFrame(rows)
 
 
@@ -274,10 +274,13 @@ atomic_to_csv(make_estimator("closed-form").run(rec, calibrate(rec)), sys.argv[2
 """
 
 
-def memory_rows(runs: tuple[tuple[float, float], ...] = MEMORY_RUNS) -> list[dict[str, object]]:
+def memory_rows(
+    runs: tuple[tuple[float, float], ...] = MEMORY_RUNS, one_piece: bool = True
+) -> list[dict[str, object]]:
     """Peak memory of ``pcc reprocess --estimator closed-form`` (chunks of the default size) on
-    recordings of each ``(hours, Hz)`` of ``runs`` (:func:`write_long_recording`), and of the
-    same reprocess in one piece where it has at most ``ONE_PIECE_MAX_FRAMES`` frames, MB.
+    recordings of each ``(hours, Hz)`` of ``runs`` (:func:`write_long_recording`), and (with
+    ``one_piece``) of the same reprocess in one piece where it has at most
+    ``ONE_PIECE_MAX_FRAMES`` frames, MB.
 
     Returns
     -------
@@ -306,7 +309,7 @@ def memory_rows(runs: tuple[tuple[float, float], ...] = MEMORY_RUNS) -> list[dic
                     "note": f"closed-form, in chunks; {wall:.0f} s",
                 }
             )
-            if frames <= ONE_PIECE_MAX_FRAMES:
+            if one_piece and frames <= ONE_PIECE_MAX_FRAMES:
                 whole = _peak_mb([sys.executable, "-c", _ONE_PIECE, path, out])
                 rows.append(
                     {

@@ -247,3 +247,18 @@ def test_resume_refuses_a_new_calibration_and_the_batch_smoother(recordings):
     assert not batch.resumable
     with pytest.raises(ValueError, match="in pieces"):
         batch.run(rec, resume=True)
+
+
+@pytest.mark.parametrize("frames", [2, 3, 200, 201])
+def test_median_interval_from_counts(recordings, frames):
+    """The rate check's median from counted intervals is np.median's float, jitter and
+    repeated intervals, odd and even counts, chunk after chunk."""
+    rng = np.random.default_rng(17)
+    steps = np.where(rng.random(frames) < 0.5, 0.05, rng.uniform(0.03, 0.07, frames))
+    t = np.cumsum(np.round(steps, 3))
+    chunks = FrameChunks(recordings["plain"])
+    for part in np.array_split(t, 7):
+        chunks._count_intervals(part)
+    if frames >= 3:
+        assert chunks._median_interval() == float(np.median(np.diff(t)))
+    assert chunks._valid == frames

@@ -141,6 +141,7 @@ def test_bench_quick(capsys):
     assert main(["bench", "--quick"]) == 0
     out = capsys.readouterr().out
     assert "closed-form offline, segment-frames/s" in out and "reference step latency" in out
+    assert "pcc reprocess peak memory, 10 min at 20 Hz" in out
 
 
 def test_help_states_assumptions(capsys):
