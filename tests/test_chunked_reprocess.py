@@ -235,6 +235,15 @@ def test_existing_output_needs_force_and_stays_on_failure(recordings, tmp_path):
     assert out.read_text() == "old\n"
 
 
+def test_batch_smoother_reads_the_recording_whole(recordings, tmp_path):
+    rec_dir = recordings["plain"]
+    rec = read_recording(rec_dir)
+    whole = tmp_path / "whole.csv"
+    atomic_to_csv(make_estimator("smoother", batch=True).run(rec), whole, index=False)
+    chunked = _chunked(rec_dir, "smoother", tmp_path / "chunked.csv", "--param", "batch=1")
+    assert chunked == whole.read_bytes()
+
+
 def test_resume_refuses_a_new_calibration_and_the_batch_smoother(recordings):
     rec = read_recording(recordings["plain"])
     cal = calibrate(rec)

@@ -87,10 +87,8 @@ def run(args: argparse.Namespace) -> int:
     chunks = FrameChunks(args.recording, skip_bad=args.skip_bad, rows=args.chunk_frames)
     try:
         est = _estimator(args.estimator, _parse_kv(args.param), chunks)
-        if not est.resumable:
-            chunks.close()
-            return _run_whole(args, out)
-        return _run_chunked(args, out, chunks, est)
+        if est.resumable:
+            return _run_chunked(args, out, chunks, est)
     except PccError:
         # The whole-file reader checks every row before anything else is done: a problem of
         # the file it would have reported comes first.
@@ -98,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
         raise
     finally:
         chunks.close()
+    return _run_whole(args, out)  # e.g. the batch smoother: one solve over all frames
 
 
 def _run_whole(args: argparse.Namespace, out: Path) -> int:
