@@ -24,14 +24,14 @@ CHUNK = "7"
 
 
 def _simulate(out: Path, *extra: str) -> Path:
-    argv = ["simulate", "--out", str(out), "--duration", "8", "--hold", "2", "--seed", "3"]
+    argv = ["simulate", "--out", str(out), "--duration", "6", "--hold", "1.5", "--seed", "3"]
     assert main(argv + list(extra)) == 0
     return out
 
 
 @pytest.fixture(scope="module")
 def recordings(tmp_path_factory) -> dict[str, Path]:
-    """Small recordings (8 s, 20 Hz, tendons): plain, calibrated from bends (gains fitted),
+    """Small recordings (6 s, 20 Hz, tendons): plain, calibrated from bends (gains fitted),
     from motion capture, and with tendons routed from the base and extension."""
     root = tmp_path_factory.mktemp("chunked")
     return {
@@ -49,7 +49,7 @@ def recordings(tmp_path_factory) -> dict[str, Path]:
         ),
         "mocap": _simulate(root / "mocap", "--mocap-until", "3"),
         # a motion-capture window to the last frame: every chunk held until calibration
-        "mocap-all": _simulate(root / "mocap-all", "--mocap-until", "8"),
+        "mocap-all": _simulate(root / "mocap-all", "--mocap-until", "6"),
         "routed": _simulate(
             root / "routed", "--tendon-routing", "base", "--extension", "0", "0.05"
         ),
@@ -130,7 +130,7 @@ def _bad_rows(src: Path) -> dict[int, dict[str, str]]:
         22: {"tendon2_length": "1e300"},
         49: {"imu1_qy": ""},
         56: {"imu2_qz": "7"},
-        120: {"mc_seg1_x": "x"},
+        100: {"mc_seg1_x": "x"},
     }
 
 
@@ -169,7 +169,7 @@ FIRST_PROBLEMS = {
     "imu1 after imu2": {9: {"imu2_qy": ""}, 33: {"imu1_qz": "9"}},
     "time order across a boundary": {8: {"t": "T7"}},
     "absurd value": {9: {"tendon1_length": "1e300"}},
-    "cell only": {150: {"mc_base_qw": "?"}},
+    "cell only": {110: {"mc_base_qw": "?"}},
 }
 
 
