@@ -83,17 +83,9 @@ class Progress:
 
     # -- its items ---------------------------------------------------------------------------
     def wrap(self, items: Iterable[T]) -> Iterator[T]:
-        """``items``, counting each one as done when the next is asked for (several loops in
-        turn, e.g. the chunks of a long recording, count into the same bar)."""
-        if self.enabled and self.tty and self._bar is None:
-            from tqdm import tqdm
-
-            self._bar = tqdm(
-                items, total=self.total, desc=self.label, unit=self._item, file=self.stream
-            )
-            yield from self._bar
-            self.done += self._bar.n - self.done
-            return
+        """``items``, counting each one as done when the next is asked for. Several loops in
+        turn (the chunks of a long recording) count into the same bar: it is advanced by
+        :meth:`update`, not by tqdm's own iterator, which closes the bar at its loop's end."""
         for item in items:
             yield item
             self.update()

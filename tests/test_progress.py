@@ -30,6 +30,17 @@ def test_plain_lines_off_a_terminal_and_none_when_quiet():
     assert len(sparse.getvalue().splitlines()) == 2
 
 
+def test_loops_in_turn_count_into_one_bar():
+    """On a terminal, the chunks of a long recording wrapped one after the other advance one
+    bar to its total (tqdm's own iterator would close it after the first)."""
+    out = io.StringIO()
+    with Progress("pcc x: task", 6, stream=out, tty=True) as p:
+        for part in ([1, 2, 3], [4, 5, 6]):
+            list(p.wrap(part))
+    assert p.done == 6
+    assert "6/6" in out.getvalue().replace("\r", "\n").splitlines()[-1]
+
+
 def test_compare_reports_progress_into_a_pipe(tmp_path):
     rec = tmp_path / "rec"
     assert main(["simulate", "--out", str(rec), "--duration", "3", "--seed", "1"]) == 0
