@@ -98,6 +98,21 @@ def test_calibration_windows_and_lengths_in_chunks(recordings, tmp_path, kind, n
     assert _chunked(rec, name, tmp_path / "chunked.csv") == whole
 
 
+@pytest.mark.parametrize(
+    ("kind", "name"), [("plain", "ekf"), ("bends", "closed-form"), ("mocap", "closed-form")]
+)
+def test_long_calibration_windows_in_two_passes(recordings, tmp_path, monkeypatch, kind, name):
+    """Windows longer than reprocess holds: their rows alone kept for calibration, and the
+    recording read again to be estimated, with the same bytes (and skipped rows, once)."""
+    from pcc_estimation.cli import reprocess
+
+    monkeypatch.setattr(reprocess, "_HOLD_FRAMES", 10)
+    src = recordings[kind]
+    rec = _corrupt(src, tmp_path / "bad", _bad_rows(src))
+    whole = _one_piece(rec, name, tmp_path / "whole.csv", skip_bad=True)
+    assert _chunked(rec, name, tmp_path / "chunked.csv", "--skip-bad") == whole
+
+
 def _corrupt(src: Path, dst: Path, edits: dict[int, dict[str, str]], cut: bool = False) -> Path:
     """A copy of recording ``src`` with cells replaced: ``{row: {column: text}}`` (1-based
     data rows), and the last line cut in half (``cut``)."""

@@ -120,10 +120,17 @@ def _run_whole(args: argparse.Namespace, out: Path) -> int:
     return 0
 
 
+# Frames held while the calibration windows are read (a few chunks, as a rule). Windows that
+# reach further into a recording: only their own rows are kept, and the recording is read a
+# second time to be estimated.
+_HOLD_FRAMES = 262144
+
+
 def _run_chunked(args: argparse.Namespace, out: Path, chunks: FrameChunks, est: Any) -> int:
     """Chunk by chunk: the rows calibration needs (the windows at the start) held until they
     are all read, then each chunk estimated from the state the one before left and appended to
-    the output (written atomically: a failure leaves no part of it)."""
+    the output (written atomically: a failure leaves no part of it). Windows longer than
+    ``_HOLD_FRAMES``: their rows only are kept, and a second pass estimates."""
     from ..calibration import calibrate
     from ..output import append_csv, atomic_path
 
@@ -131,7 +138,9 @@ def _run_chunked(args: argparse.Namespace, out: Path, chunks: FrameChunks, est: 
         print(f"pcc: note: {note}", file=sys.stderr)
     horizon = _calibration_horizon(chunks.meta)
     held: list[Recording] = []
-    calibrated = False
+    held_frames = 0
+    windows: list[Recording] | None = None  # the windows' rows alone, once held is too long
+    cal = None
     counts: Counter[str] = Counter()
     columns: list[str] | None = None
     dt = 0.0
@@ -167,28 +176,69 @@ def _run_chunked(args: argparse.Namespace, out: Path, chunks: FrameChunks, est: 
 
         for chunk in chunks:
             motion.add(chunk)
-            if not calibrated:
+            if cal is not None:
+                estimate(chunk)
+                continue
+            if windows is None:
                 held.append(chunk)
-                if not np.any(chunk.valid & (chunk.t > horizon)):
-                    continue  # calibration may still need rows to come
-                cal = _calibrate_held(args, held, calibrate)
+                held_frames += len(chunk)
+                if held_frames > _HOLD_FRAMES:
+                    windows = [_window_rows(c) for c in held]
+                    held = []
+            else:
+                windows.append(_window_rows(chunk))
+            if np.any(chunk.valid & (chunk.t > horizon)):  # calibration has all it reads
+                cal = _calibrate_held(args, held if windows is None else windows, calibrate)
                 est.reset(cal)
-                calibrated = True
+                if windows is not None:
+                    break  # the frames before are not held: estimated in a second pass
                 for piece in held:
                     estimate(piece)
                 held = []
-                continue
-            estimate(chunk)
-        if not calibrated:  # the recording ends inside the calibration windows
-            cal = _calibrate_held(args, held, calibrate)
+        if cal is None:  # the recording ends inside the calibration windows
+            cal = _calibrate_held(args, held if windows is None else windows, calibrate)
             est.reset(cal)
-            for piece in held:
-                estimate(piece)
+            if windows is None:
+                for piece in held:
+                    estimate(piece)
+        if windows is not None:
+            chunks.finish()  # the first pass's checks, to its end
+            spool.seek(0)
+            spool.truncate()
+            motion.count = 0
+            chunks = FrameChunks(args.recording, skip_bad=args.skip_bad, rows=args.chunk_frames)
+            try:
+                for chunk in chunks:
+                    motion.add(chunk)
+                    estimate(chunk)
+            finally:
+                chunks.close()
         _report_twist_mismatch(motion.recording(chunks), cal)
     _report_skipped(chunks)
     _print_diagnostics(counts)
     _print_wrote(out, args.estimator, chunks.frames, dt)
     return 0
+
+
+def _window_rows(chunk: Recording) -> Recording:
+    """The valid rows of ``chunk`` inside the calibration windows (straight, bends, motion
+    capture): all that calibration reads of it."""
+    spec = chunk.meta.calibration
+    t = chunk.t
+    inside = t <= spec.straight_until
+    for w in spec.bends:
+        inside |= (t > w.start) & (t <= w.end)
+    if spec.mocap_until is not None:
+        inside |= t <= spec.mocap_until
+    keep = chunk.valid & inside
+    return Recording(
+        meta=chunk.meta,
+        t=t[keep],
+        quat_wxyz=chunk.quat_wxyz[keep],
+        frames=chunk.frames[keep].reset_index(drop=True),
+        valid=chunk.valid[keep],
+        source=chunk.source,
+    )
 
 
 def _calibration_horizon(meta: Meta) -> float:
