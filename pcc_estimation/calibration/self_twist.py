@@ -252,15 +252,21 @@ def _motion_frames(
             f"{recording.source}: self-calibration: {len(use)} valid frames after the straight "
             "window, need at least 100 of varied motion"
         )
-    if len(use) <= max_frames:
-        return use
-    t = recording.t[use]
-    rate = 1.0 / max(float(np.median(np.diff(t))), 1e-9)
-    # four drift windows per block; at least 10 blocks so that the motion's variety is sampled
-    block = int(min(max(4.0 * window_s * rate, 8.0), max_frames / 10.0))
+    return use[thinned(len(use), max_frames, recording.meta.rate_hz, window_s)]
+
+
+def thinned(
+    count: int, max_frames: int, rate_hz: float, window_s: float = DEFAULT_WINDOW_S
+) -> NDArray[np.int_]:
+    """Which of ``count`` consecutive motion frames the fits use: all up to ``max_frames``,
+    else blocks of consecutive frames (four drift windows each at ``rate_hz``, at least 10
+    blocks) spread evenly over them; indices (K,) into the ``count``."""
+    if count <= max_frames:
+        return np.arange(count)
+    block = int(min(max(4.0 * window_s * rate_hz, 8.0), max_frames / 10.0))
     blocks = max(1, max_frames // max(block, 1))
-    starts = np.linspace(0, len(use) - block, blocks).astype(int)
-    return use[(starts[:, None] + np.arange(block)[None, :]).ravel()]
+    starts = np.linspace(0, count - block, blocks).astype(int)
+    return (starts[:, None] + np.arange(block)[None, :]).ravel()
 
 
 def _fit_chain(

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 import time
@@ -292,18 +291,20 @@ class _MotionSpool:
     def recording(self, chunks: FrameChunks) -> Recording:
         """The frames the check uses (:func:`~pcc_estimation.calibration.twist_mismatch`
         thins to ``CHECK_MAX_FRAMES``), as a recording of those alone."""
-        from ..calibration.self_twist import CHECK_MAX_FRAMES
+        from ..calibration.self_twist import CHECK_MAX_FRAMES, thinned
 
         self.fh.flush()
-        stride = max(1, math.ceil(self.count / CHECK_MAX_FRAMES))
+        use = thinned(self.count, CHECK_MAX_FRAMES, self.meta.rate_hz)
         row = 8 * self.width
-        k = len(range(0, self.count, stride))
+        k = len(use)
         rows = np.empty((k, self.width))
-        # One read per frame kept: a memory map would count the pages around each (the
-        # kernel's read-ahead), most of the spool, in this process's memory.
-        for j, index in enumerate(range(0, self.count, stride)):
-            self.fh.seek(index * row)
-            rows[j] = np.frombuffer(self.fh.read(row), dtype=float)
+        # One read per run of consecutive frames kept: a memory map would count the pages
+        # around each (the kernel's read-ahead), most of the spool, in this process's memory.
+        breaks = np.flatnonzero(np.diff(use) != 1) + 1
+        for run in np.split(np.arange(k), breaks):
+            self.fh.seek(int(use[run[0]]) * row)
+            block = np.frombuffer(self.fh.read(row * len(run)), dtype=float)
+            rows[run] = block.reshape(len(run), self.width)
         return Recording(
             meta=self.meta,
             t=rows[:, 0].copy(),
