@@ -25,7 +25,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from .. import schema
-from ..calibration import Calibration, calibrate
+from ..calibration import Calibration
 from ..errors import UsageError
 from ..progress import Progress
 from ..recording import Recording
@@ -515,6 +515,11 @@ class SmootherEstimator(_FactorGraphBase):
         smoother = gtsam.IncrementalFixedLagSmoother(self.params.lag, isam)
         return replace(base, smoother=smoother)
 
+    @property
+    def resumable(self) -> bool:
+        """False with ``batch=True``: the one smoothed solve needs the whole recording."""
+        return not self.params.batch
+
     def _step(
         self, state: GraphState, t: float, R_W_imu: Array, tendons: TendonReading | None = None
     ) -> tuple[GraphState, Estimate]:
@@ -660,14 +665,17 @@ class SmootherEstimator(_FactorGraphBase):
         recording: Recording,
         calibration: Calibration | None = None,
         progress: bool | Progress = False,
+        *,
+        resume: bool = False,
         map_chunks: ChunkMapper | None = None,
     ) -> pd.DataFrame:
-        """Fixed-lag: frame by frame as live. ``batch=True``: one smoothed solve, on
-        overlapping chunks where the recording is long enough (``chunk``, ``overlap``).
+        """Fixed-lag: frame by frame as live (``resume``: as :meth:`Estimator.run`).
+        ``batch=True``: one smoothed solve, on overlapping chunks where the recording is long
+        enough (``chunk``, ``overlap``).
 
         Parameters
         ----------
-        recording, calibration, progress
+        recording, calibration, progress, resume
             As :meth:`Estimator.run`.
         map_chunks : callable, optional
             ``map_chunks(fn, tasks) -> [fn(task) for task in tasks]`` (in task order), e.g. on
@@ -676,9 +684,8 @@ class SmootherEstimator(_FactorGraphBase):
             either way.
         """
         if not self.params.batch:
-            return super().run(recording, calibration, progress)
-        cal = calibrate(recording) if calibration is None else calibration
-        self.reset(cal)
+            return super().run(recording, calibration, progress, resume=resume)
+        cal = self._begin(recording, calibration, resume)
         n = cal.n
         valid_rows = np.flatnonzero(np.asarray(recording.valid, dtype=bool))
         plan = chunk_plan(
