@@ -98,15 +98,42 @@ def _reading_twist(N: Array) -> Array:
     return wrap_angle(2.0 * np.arctan2(N[:, 1, 0] - N[:, 0, 1], 1.0 + tr))
 
 
-def _twist_and_slope(M: Array, g: Array, theta: Array) -> tuple[Array, Array]:
+def _twist_coefficients(M: Array, g: Array) -> tuple[Array, ...]:
+    """What the twist of ``N = Exp(-theta g) M`` needs of ``M`` (K, 3, 3) and ``g`` (K, 3),
+    computed once for every ``theta`` (:func:`_twist_and_slope`).
+
+    ``Exp(-theta g) = c I + (1 - c) g g^T - s [g]x`` (c, s of theta), so the two entries the
+    twist reads, ``a = N[1,0] - N[0,1]`` and ``b = 1 + tr N``, are ``a = c A1 + (1 - c) A2 -
+    s A3`` and ``b = 1 + c B1 + (1 - c) B2 - s B3`` with ``A1 = M[1,0] - M[0,1]``,
+    ``A2 = g_1 (g^T M)_0 - g_0 (g^T M)_1``, ``A3 = g_2 (M[0,0] + M[1,1]) - g_0 M[2,0] -
+    g_1 M[2,1]``, ``B1 = tr M``, ``B2 = g^T M g``, ``B3 = tr([g]x M)``: six numbers per frame
+    instead of a 3x3 product per frame and trial drift."""
+    gM = np.einsum("ki,kij->kj", g, M)
+    A1 = M[:, 1, 0] - M[:, 0, 1]
+    A2 = g[:, 1] * gM[:, 0] - g[:, 0] * gM[:, 1]
+    A3 = g[:, 2] * (M[:, 0, 0] + M[:, 1, 1]) - g[:, 0] * M[:, 2, 0] - g[:, 1] * M[:, 2, 1]
+    B1 = M[:, 0, 0] + M[:, 1, 1] + M[:, 2, 2]
+    B2 = np.einsum("kj,kj->k", gM, g)
+    B3 = (
+        g[:, 0] * (M[:, 1, 2] - M[:, 2, 1])
+        + g[:, 1] * (M[:, 2, 0] - M[:, 0, 2])
+        + g[:, 2] * (M[:, 0, 1] - M[:, 1, 0])
+    )
+    return A1, A2, A3, B1, B2, B3
+
+
+def _twist_and_slope(
+    M: Array, g: Array, theta: Array, coefficients: tuple[Array, ...] | None = None
+) -> tuple[Array, Array]:
     """The twist left in ``N = Exp(-theta g) M`` (:func:`_reading_twist`) and its derivative in
-    ``theta`` (``dN/dtheta = -[g]x N``), rad and dimensionless, each (K,)."""
-    N = remove_drift(M, g, theta)
-    dN = -np.cross(g[:, :, None], N, axis=1)  # -[g]x N, column by column
-    a = N[:, 1, 0] - N[:, 0, 1]
-    b = 1.0 + N[:, 0, 0] + N[:, 1, 1] + N[:, 2, 2]
-    da = dN[:, 1, 0] - dN[:, 0, 1]
-    db = dN[:, 0, 0] + dN[:, 1, 1] + dN[:, 2, 2]
+    ``theta`` (``dN/dtheta = -[g]x N``), rad and dimensionless, each (K,); ``coefficients``
+    from :func:`_twist_coefficients` of the same ``M`` and ``g`` (computed when None)."""
+    A1, A2, A3, B1, B2, B3 = _twist_coefficients(M, g) if coefficients is None else coefficients
+    c, s = np.cos(theta), np.sin(theta)
+    a = c * A1 + (1.0 - c) * A2 - s * A3
+    b = 1.0 + c * B1 + (1.0 - c) * B2 - s * B3
+    da = -s * A1 + s * A2 - c * A3
+    db = -s * B1 + s * B2 - c * B3
     return wrap_angle(2.0 * np.arctan2(a, b)), 2.0 * (b * da - a * db) / (a * a + b * b)
 
 
@@ -147,8 +174,9 @@ def _fit_drift(
     kept = np.ones(len(M)) if keep is None else keep[win.index].astype(float)
     ab = np.zeros((win.count, 2))
     theta = np.zeros(len(M))
+    coefficients = _twist_coefficients(M, g)
     for _ in range(_DRIFT_ITERATIONS):
-        r, d = _twist_and_slope(M, g, theta)
+        r, d = _twist_and_slope(M, g, theta, coefficients)
         w = kept * np.minimum(1.0, huber / np.maximum(np.abs(r), 1e-300))
         wd = w * d
         a11, a12, a22 = win.sums(wd * d), win.sums(wd * d * win.u), win.sums(wd * d * win.u**2)
@@ -161,7 +189,7 @@ def _fit_drift(
         ab[:, 0] -= (a22 * b1 - a12 * b2) / det
         ab[:, 1] -= (a11 * b2 - a12 * b1) / det
         theta = ab[win.index, 0] + ab[win.index, 1] * win.u
-    r = _reading_twist(remove_drift(M, g, theta))
+    r = _twist_and_slope(M, g, theta, coefficients)[0]
     w = kept * np.minimum(1.0, huber / np.maximum(np.abs(r), 1e-300))
     a = np.abs(r)
     cost = float(np.sum(kept * np.where(a <= huber, 0.5 * r * r, huber * (a - 0.5 * huber))))
