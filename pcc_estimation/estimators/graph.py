@@ -1042,11 +1042,7 @@ class SmootherEstimator(_FactorGraphBase):
                 for i in range(n):
                     q_std[j - a, i] = np.sqrt(np.diag(marg.marginalCovariance(F.q_key(i, kk))))
                     d_std[j - a, i] = math.sqrt(marg.marginalCovariance(F.drift_key(i, kk))[0, 0])
-        velocity = None
-        if self._const_velocity() and b > a:
-            kk = task.k0 + b - 1
-            velocity = np.array([result.atVector(F.velocity_key(i, kk)) for i in range(n)])
-        return ChunkResult(q, drift, q_std, d_std, tors, velocity)
+        return ChunkResult(q, drift, q_std, d_std, tors)
 
     def _run_batch_window(self, recording: Recording, cal: Calibration) -> pd.DataFrame:
         """``batch=True`` with the numpy window (:mod:`.window`): the whole recording as one
@@ -1195,15 +1191,13 @@ class ChunkTask:
 @dataclass(frozen=True, eq=False)
 class ChunkResult:
     """A chunk's kept frames: q (m, n, 2), drift (m, n), their stds (same shapes; NaN without
-    ``std``), all rad; torsion (m, n), rad, or None; the last frame's velocity (n, 2), rad/s,
-    with ``motion=constant-velocity``, else None."""
+    ``std``), all rad; torsion (m, n), rad, or None."""
 
     q: Array
     drift: Array
     q_std: Array
     drift_std: Array
     torsion: Array | None
-    velocity: Array | None
 
 
 def solve_chunk(task: ChunkTask) -> ChunkResult:
@@ -1408,5 +1402,4 @@ def _chunk_result(lay: _Layout, x: Array, cov: Array | None, torsion: bool) -> C
         q_std = np.sqrt(diag[:, lay.q]).reshape(m, n, 2)
         d_std = np.sqrt(diag[:, lay.d])
     tors = x[:, lay.t].copy() if torsion else None
-    velocity = x[-1, lay.v].reshape(n, 2).copy() if lay.cv and m else None
-    return ChunkResult(q, drift, q_std, d_std, tors, velocity)
+    return ChunkResult(q, drift, q_std, d_std, tors)
