@@ -455,6 +455,7 @@ def frame_orientation_factor(
     R_mount: Array,
     sigmas: Array,
     torsion: bool = False,
+    cache: dict | None = None,
 ) -> gtsam.CustomFactor:
     """:func:`frame_orientation_error` of frame k.
 
@@ -471,6 +472,10 @@ def frame_orientation_factor(
         Orientation noise per IMU (per axis), rad.
     torsion : bool
         Also connect the frame's torsion variables ``tau_i`` (:func:`torsion_key`).
+    cache : dict, optional
+        The factor's cache (see :func:`frame_orientation_error`; default: its own, empty), for
+        a caller that fills it ahead of gtsam's calls (:func:`prime_frame_caches`) or shares it
+        between factors with the same readings.
     """
     n = len(imu_s)
     keys = [q_key(i, k) for i in range(n)] + [drift_key(i, k) for i in range(n)]
@@ -486,7 +491,7 @@ def frame_orientation_factor(
         np.asarray(imu_s, dtype=float).reshape(n).copy(),
         mount,
         axes,
-        cache={},
+        cache={} if cache is None else cache,
     )
     noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(np.asarray(sigmas, dtype=float), 3))
     return gtsam.CustomFactor(noise, gtsam.KeyVector(keys), fn)
@@ -638,3 +643,73 @@ def prior_factors(
             )
         )
     return out
+
+
+def prime_frame_caches(
+    caches: list[dict],
+    values: gtsam.Values,
+    k0: int,
+    R_measured: Array,
+    R_W_0: Array,
+    imu_s: Array,
+    R_mount: Array,
+    torsion: bool,
+    jacobians: bool,
+) -> None:
+    """Fill the caches of the frame factors of frames ``k0 .. k0 + K - 1`` at ``values`` from
+    one vectorised pass (:func:`frame_residuals`).
+
+    gtsam then finds every frame factor's answer in its cache (the variables read back and
+    compared, bit for bit, so a factor asked at other values computes as before): one numpy
+    pass instead of K Python computations per linearisation or error evaluation.
+
+    Parameters
+    ----------
+    caches : list of dict
+        The caches bound to the factors (:func:`frame_orientation_factor`), in frame order.
+    values : gtsam.Values
+        Where gtsam will evaluate next.
+    k0 : int
+        Frame of the first cache.
+    R_measured : ndarray, shape (K, n, 3, 3)
+        The factors' readings.
+    R_W_0, imu_s, R_mount, torsion
+        As :func:`frame_orientation_factor`.
+    jacobians : bool
+        For a linearisation (residuals and Jacobians); else residuals only (an error).
+    """
+    K, n = len(caches), len(imu_s)
+    ks = range(k0, k0 + K)
+    q = np.array([[values.atVector(q_key(i, k)) for i in range(n)] for k in ks]).reshape(K, n, 2)
+    theta = np.array([[values.atDouble(drift_key(i, k)) for i in range(n)] for k in ks])
+    theta = theta.reshape(K, n)
+    mount = np.ascontiguousarray(np.asarray(R_mount, dtype=float).reshape(n, 3, 3))
+    tau = axes = None
+    if torsion:
+        tau = np.array([[values.atDouble(torsion_key(i, k)) for i in range(n)] for k in ks])
+        tau = tau.reshape(K, n)
+        axes = np.ascontiguousarray(mount[:, 2, :])
+    e, jac = frame_residuals(R_measured, R_W_0, imu_s, mount, axes, q, theta, tau, jacobians)
+    e = e.reshape(K, 3 * n)
+    if jacobians:
+        # per key, the (3 n, c) column block the callback hands gtsam
+        blocks, jd, jt = jac
+        Hq = np.ascontiguousarray(np.transpose(blocks, (0, 2, 1, 3, 4)).reshape(K, n, 3 * n, 2))
+        idx = np.arange(n)
+        rows = 3 * idx[:, None] + np.arange(3)
+        Hd = np.zeros((K, n, 3 * n, 1))
+        Hd[:, idx[:, None], rows, 0] = jd
+        if torsion:
+            Ht = np.zeros((K, n, 3 * n, 1))
+            Ht[:, idx[:, None], rows, 0] = jt
+    # the callback's key order: q_1..q_n (x, y each), theta_1..theta_n, tau_1..tau_n
+    at = np.concatenate([q.reshape(K, 2 * n), theta] + ([tau] if torsion else []), axis=1)
+    for j, cache in enumerate(caches):
+        cache.clear()
+        cache["at"] = tuple(at[j].tolist())
+        cache["e"] = e[j]
+        if jacobians:
+            H = [*Hq[j], *Hd[j]]
+            if torsion:
+                H += [*Ht[j]]
+            cache["H"] = H

@@ -359,3 +359,43 @@ def test_frame_factor_batched_equals_loop(rng, n):
     np.testing.assert_allclose(e2, e1, atol=TOL_FRAME_FACTOR)
     for a, b in zip(H1, H2, strict=True):
         np.testing.assert_allclose(b, a, atol=TOL_FRAME_FACTOR)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5])
+def test_primed_frame_factor_caches_equal_the_callback(rng, n):
+    """Caches filled by one vectorised pass over frames (the smoother's gtsam batch graph) give
+    gtsam the linearisation the factor computes itself, q = 0 exactly in one frame, torsion
+    included; and gtsam takes the primed answer."""
+    frames = 4
+    q, R0, s, mount = _case(rng, n)
+    qs = np.array([q * (f / 2) for f in range(frames)])  # frame 0: q = 0
+    theta = rng.uniform(-1, 1, (frames, n))
+    tau = rng.uniform(-0.2, 0.2, (frames, n))
+    R_meas = np.array(
+        [
+            [
+                k.exp_so3(rng.normal(scale=0.1, size=3)) @ R
+                for R in k.imu_orientations(qf, R0, s, mount)
+            ]
+            for qf in qs
+        ]
+    )
+    sig = np.full(n, 0.01)
+    v = gtsam.Values()
+    for f in range(frames):
+        for i in range(n):
+            v.insert(F.q_key(i, f), qs[f, i].copy())
+            v.insert(F.drift_key(i, f), float(theta[f, i]))
+            v.insert(F.torsion_key(i, f), float(tau[f, i]))
+    caches = [{} for _ in range(frames)]
+    F.prime_frame_caches(caches, v, 0, R_meas, R0, s, mount, True, True)
+    for f in range(frames):
+        plain = F.frame_orientation_factor(f, R_meas[f], R0, s, mount, sig, torsion=True)
+        primed = F.frame_orientation_factor(f, R_meas[f], R0, s, mount, sig, True, caches[f])
+        A_plain, b_plain = plain.linearize(v).jacobian()
+        A_primed, b_primed = primed.linearize(v).jacobian()
+        np.testing.assert_allclose(A_primed, A_plain, atol=TOL_FRAME_FACTOR / 0.01)
+        np.testing.assert_allclose(b_primed, b_plain, atol=TOL_FRAME_FACTOR / 0.01)
+    caches[0]["e"] = caches[0]["e"] + 1.0
+    primed = F.frame_orientation_factor(0, R_meas[0], R0, s, mount, sig, True, caches[0])
+    np.testing.assert_array_equal(primed.unwhitenedError(v), caches[0]["e"])

@@ -3,22 +3,25 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import tempfile
 import time
 from collections import Counter
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from ..argtypes import number
+from ..argtypes import int_at_least, number
 from ..errors import PccError
 from ..estimators import ESTIMATORS
 from ..progress import Progress
 from ..recording import CHUNK_ROWS, FrameChunks, Meta, Recording
 from .common import (
+    CliError,
     _check_output,
     _describe_mounting,
     _estimator,
@@ -61,6 +64,19 @@ def add_parser(sub) -> argparse.ArgumentParser:
         "--mocap-base", action="store_true", help="take R_W_0 from mc_base in the straight window"
     )
     r.add_argument(
+        "--workers",
+        type=int_at_least(1),
+        metavar="N",
+        help="smoother with batch=1: solve its chunks (chunk=, overlap=) on N local Dask worker "
+        "processes (needs the dask extra). Default: here, one after the other, which on 2 "
+        "cores is the faster up to hours of data (a local cluster takes 5-7 s to start)",
+    )
+    r.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="... or on this Dask scheduler, e.g. tcp://host:8786 (needs the dask extra)",
+    )
+    r.add_argument(
         "--chunk-frames",
         type=number(ge=1, integer=True),
         default=CHUNK_ROWS,
@@ -86,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
     chunks = FrameChunks(args.recording, skip_bad=args.skip_bad, rows=args.chunk_frames)
     try:
         est = _estimator(args.estimator, _parse_kv(args.param), chunks)
+        _chunk_mapper(args, est)  # --workers / --scheduler: refused here for other estimators
         if est.resumable:
             return _run_chunked(args, out, chunks, est)
     except PccError:
@@ -108,15 +125,38 @@ def _run_whole(args: argparse.Namespace, out: Path) -> int:
     cal = calibrate(rec, use_mocap_base=args.mocap_base, method=args.calibration)
     _report_calibration(cal)
     _report_twist_mismatch(rec, cal)
+    extra = _chunk_mapper(args, est)
     label = f"pcc reprocess: {args.estimator} on {args.recording}"
     with Progress(label, len(rec), enabled=not args.quiet) as progress:
         t0 = time.perf_counter()
-        df = est.run(rec, cal, progress=progress)
+        df = est.run(rec, cal, progress=progress, **extra)
         dt = time.perf_counter() - t0
     atomic_to_csv(df, out, index=False)
     _print_diagnostics(_diagnostic_counts(df))
     _print_wrote(out, args.estimator, len(rec), dt)
     return 0
+
+
+def _chunk_mapper(args: argparse.Namespace, est: Any) -> dict[str, Any]:
+    """``run``'s ``map_chunks`` for the smoother's chunked batch mode (Dask workers: local
+    processes, or ``--scheduler``), as keyword arguments; none to solve the chunks here (the
+    default, and ``--workers 1``) or for any other estimator."""
+    chunked = getattr(est.params, "batch", False) and hasattr(est.params, "chunk")
+    if not chunked:
+        if args.workers or args.scheduler:
+            raise CliError(
+                "--workers/--scheduler: only the smoother's batch mode (--param batch=1) "
+                "runs in parallel"
+            )
+        return {}
+    if not args.scheduler and (args.workers or 1) == 1:
+        return {}
+    if importlib.util.find_spec("distributed") is None:
+        option = "--scheduler" if args.scheduler else "--workers"
+        raise CliError(f"{option}: Dask is not installed: pip install 'pcc-estimation[dask]'")
+    from ..sweep import run_tasks
+
+    return {"map_chunks": partial(run_tasks, scheduler=args.scheduler, workers=args.workers)}
 
 
 # Frames held while the calibration windows are read (a few chunks, as a rule). Windows that
