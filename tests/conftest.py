@@ -90,9 +90,9 @@ TOL_RRD_SCALAR = 1e-12
 #: difference of q and drift in units of the one-piece std (the overlap's readings decide the
 #: chunk's start, not exactly the same as the whole past; issue 17).
 TOL_CHUNK_STD = 0.25
-#: The smoother's batch graph solved as a banded problem in numpy against the same graph on
-#: gtsam (other elimination, Cholesky of the normal equations; measured 3e-15).
-TOL_BANDED = 1e-12
+#: The smoother's batch (whole recording or chunks) solved as a numpy window against the same
+#: graph on gtsam (other elimination, Cholesky of the normal equations; measured 1e-14).
+TOL_BANDED = 1e-10
 # The smoother's numpy window against gtsam on the same factors (tests/test_smoother_window.py):
 # the optimum per variable, rad (both solved to convergence: rounding of two solvers); the
 # newest frame's covariance, relative; and the live windows' estimates apart in their own std

@@ -16,7 +16,7 @@ from pcc_estimation.estimators import make_estimator
 from pcc_estimation.estimators.graph import chunk_plan
 from pcc_estimation.simulate import SCENARIOS, simulate_recording
 
-from .conftest import TOL_BANDED, TOL_CHUNK_STD, TOL_EXACT, TOL_WINDOW_OPTIMUM
+from .conftest import TOL_BANDED, TOL_CHUNK_STD, TOL_EXACT
 from .synth import make_recording
 
 # 40 s at 20 Hz in 4 chunks of 10 s, 5 s of overlap (the defaults are 300 s and 30 s; the test
@@ -150,21 +150,14 @@ def test_dask_equals_serial_chunked(dynamic):
         ("seed-dynamic", {"torsion_deg": 0, "chunk": 4.0, "overlap": 1.0}),  # wide priors
     ],
 )
-def test_banded_solve_equals_the_gtsam_graph(monkeypatch, scenario, params):
-    """The numpy banded solve against the same factors as a gtsam graph (its Gauss-Newton,
-    linear solves and Marginals): rounding only."""
-    from pcc_estimation.estimators.graph import SmootherEstimator
-
+def test_the_window_chunks_equal_the_gtsam_chunks(scenario, params):
+    """Each chunk (or the one piece) solved as a numpy window against the same factors as a
+    gtsam graph (``solver=isam2``: its Gauss-Newton, linear solves and Marginals): rounding
+    only, the chunks' wide priors included."""
     sc = replace(SCENARIOS[scenario], duration=10.0, raw=False, mocap=False)
     rec = simulate_recording(sc)
     cal = calibrate(rec)
-    # solver=isam2: one piece too goes through the chunks' solve, not the window's batch
-    params = {"solver": "isam2", **params}
-    banded = make_estimator("smoother", batch=1, **params).run(rec, cal)
-    window = make_estimator("smoother", batch=1, **{**params, "solver": "window"}).run(rec, cal)
-    monkeypatch.setattr(SmootherEstimator, "_solve", SmootherEstimator._solve_graph)
-    graph = make_estimator("smoother", batch=1, **params).run(rec, cal)
-    assert list(banded.columns) == list(graph.columns) == list(window.columns)
-    np.testing.assert_allclose(banded.to_numpy(), graph.to_numpy(), rtol=0, atol=TOL_BANDED)
-    # ... and the numpy window's whole-recording batch (one piece: the same optimum)
-    np.testing.assert_allclose(banded.to_numpy(), window.to_numpy(), atol=TOL_WINDOW_OPTIMUM)
+    window = make_estimator("smoother", batch=1, **params).run(rec, cal)
+    graph = make_estimator("smoother", batch=1, solver="isam2", **params).run(rec, cal)
+    assert list(window.columns) == list(graph.columns)
+    np.testing.assert_allclose(window.to_numpy(), graph.to_numpy(), rtol=0, atol=TOL_BANDED)

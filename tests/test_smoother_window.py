@@ -19,7 +19,7 @@ import pytest
 from pcc_estimation import factors as F
 from pcc_estimation.calibration import calibrate
 from pcc_estimation.estimators import frames_of, make_estimator
-from pcc_estimation.estimators.graph import gauss_newton
+from pcc_estimation.estimators.smoother_batch import gauss_newton
 from pcc_estimation.estimators.window import WindowSolver
 from pcc_estimation.simulate import SCENARIOS, simulate_recording
 

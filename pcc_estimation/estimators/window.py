@@ -437,8 +437,11 @@ class WindowSolver:
         tendon_q: Array | None,
         tendon_sigma: Array | None,
         torsion_sigma: Array,
+        prior_mean: Array | None = None,
+        prior_sigma: Array | None = None,
     ) -> WindowState:
-        """A window of K frames at once, the first with the first frame's priors.
+        """A window of K frames at once, the first with the first frame's priors (or the
+        Gaussian ``prior_mean``, ``prior_sigma``, each (d,): a chunk of a recording).
 
         Parameters
         ----------
@@ -452,6 +455,8 @@ class WindowSolver:
             The tendons' q (NaN where none) and its std, rad.
         torsion_sigma : ndarray, shape (n,)
             The torsion level, rad.
+        prior_mean, prior_sigma : ndarray, shape (d,), optional
+            The first frame's prior instead of the model's (mean zero, ``model.prior``).
         """
         n = self.model.n
         nk = len(t)
@@ -459,6 +464,9 @@ class WindowSolver:
         dt[0] = np.nan
         dt[1:] = np.maximum(np.diff(t), 1e-6)
         start = self.initial()
+        if prior_sigma is not None:
+            mean = np.zeros(self.model.d) if prior_mean is None else np.asarray(prior_mean)
+            start = _with_prior(start, np.diag(1.0 / np.asarray(prior_sigma) ** 2), mean)
         return WindowState(
             np.asarray(t, float).copy(),
             dt,
@@ -523,8 +531,9 @@ class WindowSolver:
         self, s: WindowState, max_iterations: int = 20, rel_tol: float = 1e-4
     ) -> tuple[WindowState, Array]:
         """Gauss-Newton with step halving over the whole window (as
-        :func:`pcc_estimation.estimators.graph.gauss_newton` on gtsam's factors): the window at
-        the optimum and the banded Cholesky factor there (for :meth:`marginal_covariances`)."""
+        :func:`pcc_estimation.estimators.smoother_batch.gauss_newton` on gtsam's factors): the
+        window at the optimum and the banded Cholesky factor there (for
+        :meth:`marginal_covariances`)."""
         error = self.cost(s, s.x)
         for _ in range(max_iterations):
             x_new, cb, _, _ = self.step(s)
@@ -607,6 +616,22 @@ class WindowSolver:
             )
             return s
         return _with_x(s, x, cov)
+
+
+def _with_prior(s: WindowState, info: Array, mean: Array) -> WindowState:
+    return WindowState(
+        s.t,
+        s.dt,
+        s.R,
+        s.tendon_q,
+        s.tendon_sigma,
+        s.torsion_sigma,
+        s.x,
+        info,
+        np.zeros_like(mean),
+        np.asarray(mean, float).copy(),
+        s.cov,
+    )
 
 
 def _with_x(s: WindowState, x: Array, cov: Array | None = None) -> WindowState:
