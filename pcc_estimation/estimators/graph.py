@@ -480,27 +480,31 @@ def _is_drift(key: int) -> bool:
 
 # --------------------------------------------------------------------------------------------
 class SmootherEstimator(BatchSmoothing, _FactorGraphBase):
-    """Fixed-lag smoother (gtsam ``IncrementalFixedLagSmoother``, lag 1 s by default).
+    """Fixed-lag smoother, lag 1 s by default.
 
-    Live: each frame adds its IMU and motion factors; the estimate of the newest frame is
-    reported with its marginal standard deviations (``*_std``). Offline with ``batch=True``
-    (``run`` only): every frame smoothed with the past and the future, the whole recording's
-    graph solved by Gauss-Newton, on overlapping chunks of ``chunk`` s with ``overlap`` s on
-    each side (independent tasks: ``run(..., map_chunks=)`` runs them anywhere, e.g. on Dask),
-    each as a banded least-squares problem in numpy (:mod:`.banded`; equal to the gtsam graph
-    of :meth:`_solve_graph` to rounding). Same model as :class:`GraphEstimator` (torsion
-    variables included).
+    Live: each frame adds its IMU and motion factors to the window of the last ``lag`` s; the
+    estimate of the newest frame is reported with its marginal standard deviations
+    (``*_std``). The window is solved in numpy (:mod:`.window`, ``solver="window"``: every
+    factor relinearised in one vectorised pass per update, the banded system solved directly,
+    leaving frames marginalised into a prior) or by gtsam's ``IncrementalFixedLagSmoother``
+    (``solver="isam2"``) on the same factors. Offline with ``batch=True`` (``run`` only): every
+    frame smoothed with the past and the future, the whole recording's graph solved by
+    Gauss-Newton, in one piece or on overlapping chunks of ``chunk`` s with ``overlap`` s on
+    each side (:mod:`.smoother_batch`; independent tasks: ``run(..., map_chunks=)`` runs them
+    anywhere, e.g. on Dask). Same model as :class:`GraphEstimator` (torsion variables
+    included).
     """
 
     name = "smoother"
     assumptions = (
         "PCC bending; drift about gravity following a robust (Cauchy by default) random walk; "
         "torsion as a bounded mean-reverting variable (torsion_deg, torsion_time); q a random "
-        "walk (or constant velocity); fixed-lag smoothing over `lag` s (ISAM2), or the whole "
-        "recording with batch=1."
+        "walk (or constant velocity); fixed-lag smoothing over `lag` s (the window solved in "
+        "numpy, or ISAM2 with solver=isam2), or the whole recording with batch=1."
     )
     Params = SmootherParams
-    # The fixed-lag window is gtsam's IncrementalFixedLagSmoother, updated in place.
+    # The ISAM2 window is gtsam's IncrementalFixedLagSmoother, updated in place (the numpy
+    # window's state is frozen, but one answer for the class keeps restore() simple).
     restorable = False
 
     def _initial_state(self, calibration: Calibration) -> GraphState:
