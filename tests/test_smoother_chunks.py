@@ -76,7 +76,7 @@ def test_chunked_equals_one_piece_within_std(dynamic, one_piece):
     a, b = one.state, est.state
     assert (a.k, a.t) == (b.k, b.t)
     np.testing.assert_allclose(b.q, a.q, atol=TOL_CHUNK_STD * one_piece[std].min().min())
-    assert a.values.keys() == b.values.keys()
+    assert a.values is None and b.values is None  # the numpy window keeps no gtsam Values
     np.testing.assert_allclose(b.torsion, a.torsion, atol=1e-3)
 
 

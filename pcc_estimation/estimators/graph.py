@@ -134,7 +134,7 @@ class GraphState:
 
     k: int  # index of the last frame in the graph (-1: nothing yet)
     t: float  # its time, s
-    values: gtsam.Values  # estimate of the last frame's variables
+    values: gtsam.Values | None  # estimate of the last frame's variables (None: numpy window)
     prior: tuple[gtsam.NonlinearFactor, ...]  # marginal on them (graph only)
     q: Array  # (n, 2), rad
     drift: Array  # (n,), rad
@@ -161,13 +161,17 @@ class _FactorGraphBase(Estimator):
         self._torsion_hi = p.torsion_sigma(calibration, max(p.torsion_max_deg, p.torsion_deg))
         self._adapt = self._torsion and p.torsion_adapt_time > 0
 
+    #: Whether the state carries gtsam ``Values`` (the smoother's numpy window does not, and so
+    #: never loads gtsam).
+    _gtsam_state = True
+
     def _initial_state(self, calibration: Calibration) -> GraphState:
         n = calibration.n
         var = self._torsion_sigma**2 if self._torsion else None
         return GraphState(
             -1,
             math.nan,
-            gtsam.Values(),
+            gtsam.Values() if self._gtsam_state else None,
             (),
             np.zeros((n, 2)),
             np.zeros(n),
@@ -183,16 +187,25 @@ class _FactorGraphBase(Estimator):
         (stationary variance, running mean), each (n,), rad^2; unchanged where it is off. The
         torsion's own variance comes from the marginals where they are computed (else 0: the
         level then rises more slowly, never faster)."""
+        var = None
+        if cov is not None and self._adapt:
+            var = np.array(
+                [float(cov[F.torsion_key(i, k)][0, 0]) for i in range(self.calibration.n)]
+            )
+        return self._adapted_var(state, dt, tors, var)
+
+    def _adapted_var(
+        self, state: GraphState, dt: float | None, tors: Array | None, var: Array | None
+    ) -> tuple[Array | None, Array | None]:
+        """:meth:`_adapted` with the torsion's marginal variance ``var`` (n,), rad^2, given
+        (None: 0)."""
         if not self._adapt or dt is None or tors is None:
             return state.torsion_var, state.torsion_ms
         n = self.calibration.n
-        var = np.zeros(n)
-        if cov is not None:
-            var = np.array([float(cov[F.torsion_key(i, k)][0, 0]) for i in range(n)])
         ms, level = adapt_torsion_var(
             state.torsion_ms,
             tors,
-            var,
+            np.zeros(n) if var is None else var,
             dt,
             self.params.torsion_adapt_time,
             self._torsion_sigma,
@@ -370,12 +383,26 @@ class _FactorGraphBase(Estimator):
         torsion: Array | None = None,
     ) -> Estimate:
         n = self.calibration.n
-        if cov is None:
-            q_std = np.full((n, 2), np.nan)
-            d_std = np.full(n, np.nan)
-        else:
+        q_std = d_std = None
+        if cov is not None:
             q_std = np.array([np.sqrt(np.diag(cov[F.q_key(i, k)])) for i in range(n)])
             d_std = np.array([math.sqrt(cov[F.drift_key(i, k)][0, 0]) for i in range(n)])
+        return self._estimate_std(t, q, drift, q_std, d_std, torsion)
+
+    def _estimate_std(
+        self,
+        t: float,
+        q: Array,
+        drift: Array,
+        q_std: Array | None,
+        d_std: Array | None,
+        torsion: Array | None = None,
+    ) -> Estimate:
+        """The estimate with its standard deviations ((n, 2) and (n,), rad; None: NaN)."""
+        n = self.calibration.n
+        if q_std is None or d_std is None:
+            q_std = np.full((n, 2), np.nan)
+            d_std = np.full(n, np.nan)
         diag = {}
         if torsion is not None:
             diag = {schema.imu_diagnostic(i + 1, "torsion"): float(torsion[i]) for i in range(n)}
@@ -580,6 +607,7 @@ class SmootherEstimator(BatchSmoothing, _FactorGraphBase):
         super()._configure(calibration)
         p = self.params
         self._window: WindowSolver | None = None
+        self._gtsam_state = p.solver != "window"
         if p.solver != "window":
             return
         n = calibration.n
@@ -649,25 +677,16 @@ class SmootherEstimator(BatchSmoothing, _FactorGraphBase):
         q = x[: 2 * n].reshape(n, 2).copy()
         drift = x[2 * n : 3 * n].copy()
         tors = x[3 * n : 4 * n].copy() if self._torsion else None
-        cov = None
+        q_std = d_std = t_var = None
         if win.cov is not None:
-            cov = self._window_cov(win.cov, k)
-        level, ms = self._adapted(state, dt, tors, cov, k)
+            # the frame's blocks without gtsam's keys: the numpy window never loads gtsam
+            var = np.diagonal(win.cov)
+            q_std = np.sqrt(var[: 2 * n]).reshape(n, 2)
+            d_std = np.sqrt(var[2 * n : 3 * n])
+            t_var = var[3 * n : 4 * n] if self._torsion else None
+        level, ms = self._adapted_var(state, dt, tors, t_var)
         new = GraphState(k, t, state.values, (), q, drift, win, math.nan, tors, level, ms)
-        return new, self._estimate(t, q, drift, cov, k, tors)
-
-    def _window_cov(self, cov: Array, k: int) -> dict[int, Array]:
-        """The newest frame's covariance (d, d) as the per-key blocks the estimate reads."""
-        n = self.calibration.n
-        out: dict[int, Array] = {}
-        for i in range(n):
-            out[F.q_key(i, k)] = cov[2 * i : 2 * i + 2, 2 * i : 2 * i + 2]
-            j = 2 * n + i
-            out[F.drift_key(i, k)] = cov[j : j + 1, j : j + 1]
-            if self._torsion:
-                j = 3 * n + i
-                out[F.torsion_key(i, k)] = cov[j : j + 1, j : j + 1]
-        return out
+        return new, self._estimate_std(t, q, drift, q_std, d_std, tors)
 
     def run(
         self,

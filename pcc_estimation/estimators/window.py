@@ -7,10 +7,11 @@ whose normal equations are block tridiagonal: each frame's variables couple only
 before and after it. gtsam's ``IncrementalFixedLagSmoother`` solves the same window with ISAM2:
 one Python callback per frame factor it relinearises, and after each marginalisation a batch
 step that relinearises all of them (measured at 100 Hz, 1 s lag: ~100 callbacks, 30-70 ms). Here
-every update relinearises the whole window at once (:func:`pcc_estimation.factors.frame_residuals`
-over all frames), solves the banded system with LAPACK's banded Cholesky and marginalises the
-frames that leave the window into a Gaussian prior on the oldest one kept (its Schur complement,
-at the same linearisation), so the cost is the same in every update and linear in the window.
+every update relinearises the whole window at once
+(:func:`pcc_estimation.model.imu.frame_residuals` over all frames, plain numpy: no gtsam),
+solves the banded system with LAPACK's banded Cholesky and marginalises the frames that leave
+the window into a Gaussian prior on the oldest one kept (its Schur complement, at the same
+linearisation), so the cost is the same in every update and linear in the window.
 The smoother's offline mode (``batch=1``) takes the whole recording as one window
 (:meth:`WindowSolver.of_frames`, :meth:`WindowSolver.solve`: Gauss-Newton with step halving on
 gtsam's definition of the cost) and every frame's marginal covariance by the banded factor's
@@ -31,6 +32,7 @@ from scipy.linalg import cho_factor, cho_solve, cho_solve_banded, cholesky_bande
 from scipy.linalg.lapack import dtrtri
 
 from ..blas import single_blas_thread
+from ..model.imu import frame_residuals
 
 Array = NDArray[np.float64]
 
@@ -203,9 +205,7 @@ class WindowSolver:
         self._ra, self._ca = np.triu_indices(d)
         self._rl, self._cl = np.tril_indices(d)
         self._idx = np.arange(n)
-        from .. import factors as F
-
-        self._residuals = F.frame_residuals
+        self._residuals = frame_residuals
 
     # -- state ---------------------------------------------------------------------------
     def initial(self) -> WindowState:
