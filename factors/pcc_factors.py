@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from pcc_estimation.model.imu import frame_residuals
+from pcc_estimation.model.imu import B_BEND, frame_residuals  # noqa: F401 (B_BEND: old import path)
 from pcc_estimation.model.imu import imu_residual_single as imu_residual
 from pcc_estimation.model.so3 import exp_so3_single as rodrigues  # noqa: F401 (old import path)
 from pcc_estimation.model.so3 import left_jacobian_inverse_single as left_jacobian_inverse  # noqa: F401
