@@ -24,7 +24,7 @@ Variables of one frame, in this order (d per frame): ``q_1..q_n`` (2 each, rad),
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -601,53 +601,30 @@ class WindowSolver:
             xb = x_lin[p + 1]
             drop += 1
         if drop:
-            s = WindowState(
-                s.t[drop:],
-                s.dt[drop:],
-                s.R[drop:],
-                s.tendon_q[drop:],
-                s.tendon_sigma[drop:],
-                s.torsion_sigma[drop:],
-                x[drop:],
-                A,
-                g,
-                xb.copy(),
-                cov,
+            return replace(
+                s,
+                t=s.t[drop:],
+                dt=s.dt[drop:],
+                R=s.R[drop:],
+                tendon_q=s.tendon_q[drop:],
+                tendon_sigma=s.tendon_sigma[drop:],
+                torsion_sigma=s.torsion_sigma[drop:],
+                x=x[drop:],
+                prior_info=A,
+                prior_grad=g,
+                prior_x=xb.copy(),
+                cov=cov,
             )
-            return s
         return _with_x(s, x, cov)
 
 
 def _with_prior(s: WindowState, info: Array, mean: Array) -> WindowState:
-    return WindowState(
-        s.t,
-        s.dt,
-        s.R,
-        s.tendon_q,
-        s.tendon_sigma,
-        s.torsion_sigma,
-        s.x,
-        info,
-        np.zeros_like(mean),
-        np.asarray(mean, float).copy(),
-        s.cov,
-    )
+    mean = np.asarray(mean, float).copy()
+    return replace(s, prior_info=info, prior_grad=np.zeros_like(mean), prior_x=mean)
 
 
 def _with_x(s: WindowState, x: Array, cov: Array | None = None) -> WindowState:
-    return WindowState(
-        s.t,
-        s.dt,
-        s.R,
-        s.tendon_q,
-        s.tendon_sigma,
-        s.torsion_sigma,
-        x,
-        s.prior_info,
-        s.prior_grad,
-        s.prior_x,
-        cov,
-    )
+    return replace(s, x=x, cov=cov)
 
 
 def _cho(H: Array) -> tuple[Array, bool]:
