@@ -92,19 +92,22 @@ class SmootherParams(GraphParams):
     # "isam2", gtsam's IncrementalFixedLagSmoother (the relinearisation thresholds below).
     solver: str = param("window", choices=("window", "isam2"))
     batch: bool = param(False)  # offline: one graph over the whole recording, smoothed (run() only)
-    # ISAM2 relinearisation threshold of q (and v), rad (0: relinearise on every move)
+    # solver=isam2 only: ISAM2's relinearisation threshold of q (and v), rad (0: relinearise on
+    # every move)
     relinearize_threshold: float = param(0.01, "rad", ge=0)
     drift_relinearize_threshold: float = param(3e-4, "rad", ge=0)  # ... of the drift angles
-    # ISAM2 checks for relinearisation every this many updates
+    # solver=isam2 only: ISAM2 checks for relinearisation every this many updates
     relinearize_skip: int = param(1, ge=1)
-    # Frames that share one smoother timestamp, so they leave the window together. With one
+    # solver=isam2 only: frames that share one smoother timestamp, so they leave the window
+    # together (the numpy window marginalises each frame as it passes the lag). With one
     # frame per timestamp gtsam's IncrementalFixedLagSmoother relinearises every factor of the
     # window at each update (measured: ~180 Python callbacks, 12 ms per update at 100 Hz, 1 s
     # lag); with two or more, two callbacks and 0.3 ms. The window then spans lag to lag plus
     # (marginalize_every - 1) frames.
     marginalize_every: int = param(2, ge=1)
-    # Further ISAM2 steps in a frame whose drift estimate moved by more than iterate_above_deg
-    # from the last frame (a jump), while the newest estimate still moves by over settle_tol.
+    # Further Gauss-Newton steps (ISAM2 updates) in a frame whose drift estimate moved by more
+    # than iterate_above_deg from the last frame (a jump), while the newest estimate still moves
+    # by over settle_tol.
     extra_iterations: int = param(5, ge=0)
     iterate_above_deg: float = param(0.5, "deg", ge=0)
     settle_tol: float = param(1e-5, "rad", ge=0)
