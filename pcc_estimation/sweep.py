@@ -80,7 +80,9 @@ def _on_dask(fn, tasks, scheduler, workers, progress) -> list[Any]:
 
 def _gather(client, fn, tasks, progress) -> list[Any]:
     """The results of ``fn`` on every task, in task order, counting them as they finish."""
-    futures = client.map(fn, list(tasks), pure=False)
+    # The tasks go to the workers as data (scatter), not inside the task graph: a long
+    # recording's chunks are tens of MB, which Dask warns of and ships slower in the graph.
+    futures = client.map(fn, client.scatter(list(tasks)), pure=False)
     if progress is not None:
         from distributed import as_completed
 
