@@ -25,7 +25,6 @@ from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares, minimize_scalar
 
 from ..model.pcc import rotation_to_q, segment_rotation
 from ..model.so3 import exp_so3, log_so3, quat_wxyz_to_matrix
@@ -200,6 +199,8 @@ def _fit_twist(args: tuple) -> tuple[float, float, float, NDArray[np.float64]]:
     costs = np.array([cost(x) for x in grid])
     k = int(np.argmin(costs))
     step = grid[1] - grid[0]
+    from scipy.optimize import minimize_scalar  # here: scipy.optimize takes 0.7 s to import
+
     best = minimize_scalar(
         cost,
         bounds=(grid[k] - step, grid[k] + step),
@@ -348,6 +349,8 @@ def _fit_mounting(
     """
     B0, _ = mean_rotation(Y @ X0.T @ np.swapaxes(R_S, -1, -2))
     residuals = partial(_mocap_residuals, B0=B0, X0=X0, R_S=R_S, Y=Y, basis=basis)
+    from scipy.optimize import least_squares  # here: scipy.optimize takes 0.7 s to import
+
     sol = least_squares(
         residuals,
         np.zeros(6 + basis.shape[1]),

@@ -30,11 +30,11 @@ it is held at its declared value (the gauge), and every other twist is relative 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar
 
 from ..model.imu import remove_drift
 from ..model.pcc import rotation_to_q, segment_rotation
@@ -218,14 +218,27 @@ class _Imu:
         return self.P @ (Z @ self.Y @ Z.T)
 
 
+def _grid_refine(cost: Callable[[float], float], centre: float, step: float) -> float:
+    """The minimum of ``cost`` within ``step`` of ``centre`` to ``step / 64``, by three rounds
+    of nine evaluations on a shrinking grid: all the mismatch check needs (it compares the twist
+    with 5 deg), without importing scipy.optimize (0.7 s of every ``pcc reprocess``)."""
+    for _ in range(3):
+        xs = centre + step * np.linspace(-1.0, 1.0, 9)
+        centre = float(xs[int(np.argmin([cost(float(x)) for x in xs]))])
+        step /= 4.0
+    return centre
+
+
 def _fit_twist(
-    imu: _Imu, win: _Windows, huber: float, grid_deg: float | None
+    imu: _Imu, win: _Windows, huber: float, grid_deg: float | None, refine: bool = True
 ) -> tuple[float, float, Array, float]:
     """One IMU's twist (rad) relative to its mounting in the calibration, its std (rad), the
     drift per frame (K,) and the RMS twist left in the readings (deg).
 
     A grid of ``grid_deg`` over (-180, 180] deg first (the twist is unknown), then a bounded
-    refinement; ``grid_deg=None`` holds the mounting (the gauge) and fits only the drift.
+    refinement (scipy's ``minimize_scalar`` to 1e-7 rad; with ``refine=False`` a finer grid,
+    :func:`_grid_refine`); ``grid_deg=None`` holds the mounting (the gauge) and fits only the
+    drift.
     """
     if grid_deg is None:
         theta, r, _, _ = _fit_drift(imu.M(0.0), imu.g, win, huber)
@@ -240,10 +253,15 @@ def _fit_twist(
     grid = np.arange(-math.pi + step, math.pi + step / 2, step)
     k = int(np.argmin([cost(x) for x in grid]))
     keep = _steady_windows(_fit_drift(imu.M(grid[k]), imu.g, win, huber)[1], win)
-    best = minimize_scalar(
-        cost, bounds=(grid[k] - step, grid[k] + step), method="bounded", options={"xatol": 1e-7}
-    )
-    psi = float(wrap_angle(best.x))
+    if refine:
+        from scipy.optimize import minimize_scalar  # here: scipy.optimize takes 0.7 s to import
+
+        best = minimize_scalar(
+            cost, bounds=(grid[k] - step, grid[k] + step), method="bounded", options={"xatol": 1e-7}
+        )
+        psi = float(wrap_angle(best.x))
+    else:
+        psi = float(wrap_angle(_grid_refine(cost, float(grid[k]), step)))
     theta, r, w, _ = _fit_drift(imu.M(psi), imu.g, win, huber, keep)
     # The profile's sensitivity: the twist left as psi moves, the windows' drifts re-fitted.
     r_plus = _fit_drift(imu.M(psi + 1e-5), imu.g, win, huber, keep)[1]
@@ -298,7 +316,12 @@ def thinned(
 
 
 def _fit_chain(
-    recording: Recording, cal: Calibration, window_s: float, max_frames: int, grid_deg: float
+    recording: Recording,
+    cal: Calibration,
+    window_s: float,
+    max_frames: int,
+    grid_deg: float,
+    refine: bool = True,
 ) -> tuple[Array, Array, Array, NDArray[np.int_], Array]:
     """Twists (n,) and each one's std relative to the IMU below (n,), rad, the RMS twist left
     (n,), deg, base to tip with IMU 1 held (the gauge), the frames used (K,) and their ``q``
@@ -318,7 +341,8 @@ def _fit_chain(
         imu = _Imu(P, Y, np.swapaxes(R_prev, -1, -2)[:, :, 2])
         # The twist of a reading carries the noise of two IMUs (this one and the chain below).
         huber = 3.0 * math.sqrt(2.0) * max(float(sigma[i]), math.radians(0.3))
-        psi[i], std[i], theta, resid[i] = _fit_twist(imu, win, huber, grid_deg if i > 0 else None)
+        grid = grid_deg if i > 0 else None
+        psi[i], std[i], theta, resid[i] = _fit_twist(imu, win, huber, grid, refine)
         q, _ = rotation_to_q(remove_drift(imu.M(psi[i]), imu.g, theta), cal.imu_s[i])
         q_all[:, i] = q
         R_prev = R_prev @ segment_rotation(q)
@@ -484,7 +508,7 @@ def twist_mismatch(
     TwistMismatch
     """
     # A coarser grid than the calibration's: the check needs the size, not the last 0.1 deg.
-    psi, std, _, _, _ = _fit_chain(recording, calibration, window_s, max_frames, 15.0)
+    psi, std, _, _, _ = _fit_chain(recording, calibration, window_s, max_frames, 15.0, False)
     rel = np.concatenate([[0.0], np.diff(psi)])
     rel_std = std  # each fit's own: the chain below carries IMU i-1's estimate
     flagged = (np.abs(rel) > math.radians(MISMATCH_MIN_DEG)) & (

@@ -12,10 +12,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from ..errors import PccError
-from ..model.so3 import matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from ..model.so3 import log_so3, matrix_to_quat_wxyz, project_to_so3, quat_wxyz_to_matrix
 from ..recording import QUAT_FAULTS, Recording, RecordingError, RobotSpec, quaternion_faults
 from .mounting_types import MountingEstimate
 from .tendons import TendonCalibration
@@ -115,7 +114,7 @@ def orientation_sigma(
 
 
 def mean_rotation(R: ArrayLike) -> tuple[NDArray[np.float64], float]:
-    """Chordal L2 mean of rotations (scipy's ``Rotation.mean``) and the RMS spread about it.
+    """Chordal L2 mean of rotations (as scipy's ``Rotation.mean``) and the RMS spread about it.
 
     Parameters
     ----------
@@ -127,10 +126,12 @@ def mean_rotation(R: ArrayLike) -> tuple[NDArray[np.float64], float]:
     spread_deg : float
         RMS geodesic angle of the samples from the mean, deg.
     """
-    rot = Rotation.from_matrix(np.array(R, dtype=float))  # a copy: scipy < 1.15 needs writable
-    mean = rot.mean()
-    spread = np.sqrt(np.mean((mean.inv() * rot).magnitude() ** 2))
-    return mean.as_matrix(), float(np.degrees(spread))
+    # The chordal L2 mean is the rotation nearest (Frobenius) to the samples' arithmetic mean:
+    # numpy's SVD, without loading scipy.spatial (0.5 s, which every pcc reprocess paid).
+    R = np.asarray(R, dtype=float)
+    mean = project_to_so3(R.mean(axis=0))
+    spread = np.sqrt(np.mean(np.sum(log_so3(mean.T @ R) ** 2, axis=-1)))
+    return mean, float(np.degrees(spread))
 
 
 def calibrate_window(

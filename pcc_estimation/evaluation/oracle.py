@@ -38,7 +38,6 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from .. import schema
 from ..mocap import FLIP_DEG, FLIP_SHIFT_M, detect_flips
@@ -133,6 +132,8 @@ def _rotations(quat_wxyz: Array, ok: NDArray[np.bool_]) -> Array:
 
 def _mean_rotation(R: Array) -> Array:
     """Chordal L2 mean of rotations (k, 3, 3) (scipy's ``Rotation.mean``), (3, 3)."""
+    from scipy.spatial.transform import Rotation  # here: scipy.spatial takes 0.5 s to import
+
     return Rotation.from_matrix(np.array(R, dtype=float)).mean().as_matrix()
 
 

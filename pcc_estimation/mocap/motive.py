@@ -44,7 +44,6 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from ..recording import RecordingError
 from .tracks import RigidBody
@@ -395,6 +394,8 @@ def _rigid_body(
     ok = np.isfinite(rot).all(axis=1) & np.isfinite(p).all(axis=1)
     quat = np.full((len(t), 4), np.nan)
     if ok.any():
+        from scipy.spatial.transform import Rotation  # here: scipy.spatial takes 0.5 s
+
         if rotation == "Quaternion":
             R = Rotation.from_quat(rot[ok]).as_matrix()
         else:

@@ -25,10 +25,13 @@ Flips
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation, Slerp
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 __all__ = [
     "FLIP_DEG",
@@ -187,6 +190,8 @@ def detect_flips(
     out_q = np.full((len(p), 4), np.nan)
     if len(seen) == 0:
         return Flips(np.zeros(len(p), dtype=bool), out_q, np.eye(3)[None], 0, 0)
+    from scipy.spatial.transform import Rotation  # here: scipy.spatial takes 0.5 s to import
+
     rots = Rotation.from_quat(quat_wxyz[seen], scalar_first=True)
     state = np.zeros(len(seen), dtype=int)
     labels = [Rotation.identity()]
@@ -228,6 +233,8 @@ def detect_flips(
 def _refine(labels: list[Rotation], state: NDArray[np.int_], jumps: Rotation) -> list[Rotation]:
     """Each labelling as the mean of every transition into and out of it (each transition's own
     motion averages out), the first labelling fixed; two passes settle chains of labellings."""
+    from scipy.spatial.transform import Rotation  # here: scipy.spatial takes 0.5 s to import
+
     change = np.flatnonzero(state[1:] != state[:-1])
     for _ in range(2):
         new = list(labels)
@@ -400,6 +407,8 @@ def resample_track(
         for a in range(3):
             p_out[use, a] = np.interp(t[use], tv, p[ok, a])
     if q_out is not None and use.any():
+        from scipy.spatial.transform import Rotation, Slerp  # here: 0.5 s to import
+
         rots = Rotation.from_quat(quat_wxyz[ok], scalar_first=True)
         q_out[use] = Slerp(tv, rots)(t[use]).as_quat(canonical=True, scalar_first=True)
     return p_out, q_out

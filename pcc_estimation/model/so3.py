@@ -20,7 +20,6 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "E_Z",
@@ -69,6 +68,16 @@ _TWO_PI = 2.0 * math.pi
 # --------------------------------------------------------------------------------------------
 # Coefficients of the angle, all even and analytic at 0
 # --------------------------------------------------------------------------------------------
+
+
+def _rotation() -> type:
+    """scipy's ``Rotation``, imported where it is used: ``scipy.spatial`` takes ~0.5 s to
+    import (``scipy.special``, the distance functions), which every ``pcc`` command paid."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
+
+
 def _safe_div(num: Array, den: Array, small: Array) -> Array:
     """``num / den`` where ``small`` is False, else 0 (the caller supplies the series)."""
     out = np.zeros(np.broadcast(num, den).shape)
@@ -238,7 +247,7 @@ def log_so3(R: ArrayLike) -> Array:
     w = v / sinc(theta)[..., None]
     near_pi = theta > _LOG_NEAR_PI
     if np.any(near_pi):
-        w[near_pi] = Rotation.from_matrix(R[near_pi]).as_rotvec()
+        w[near_pi] = _rotation().from_matrix(R[near_pi]).as_rotvec()
     return w
 
 
@@ -391,5 +400,5 @@ def matrix_to_quat_wxyz(R: ArrayLike) -> Array:
     """Unit quaternions ``(w, x, y, z)`` with ``w >= 0`` from rotation matrices (..., 3, 3)."""
     R = np.asarray(R, dtype=float)
     flat = np.array(R.reshape(-1, 3, 3))  # a writable copy: scipy < 1.15 rejects read-only
-    quat = Rotation.from_matrix(flat).as_quat(canonical=True, scalar_first=True)
+    quat = _rotation().from_matrix(flat).as_quat(canonical=True, scalar_first=True)
     return quat.reshape(R.shape[:-2] + (4,))

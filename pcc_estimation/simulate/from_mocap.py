@@ -47,7 +47,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from .. import schema
 from ..mocap import detect_flips
@@ -224,6 +223,8 @@ def _offsets(
                 f"{rec.source}: body {name}: {int(use.sum())} frames of the straight window "
                 f"see it unflipped, need {MIN_OFFSET_FRAMES} for its marker offset"
             )
+        from scipy.spatial.transform import Rotation  # here: scipy.spatial takes 0.5 s
+
         out[b] = Rotation.from_matrix(R0T @ R_mc[use, b]).mean().as_matrix()
     return out
 
