@@ -73,9 +73,6 @@ class BatchSmoothing:
             self.params.overlap,
             recording.meta.calibration.straight_until,
         )
-        if len(plan) == 1 and self._window is not None:
-            # one piece: the whole recording as the numpy window's batch
-            return self._run_batch_window(recording, cal)
         R_all = recording.R_imu()
         # Warm start: the closed form gives every frame's q and drift in one vectorised pass
         # (over the whole recording, so every chunk starts from the same numbers).
@@ -338,104 +335,7 @@ class BatchSmoothing:
                     d_std[j - a, i] = math.sqrt(marg.marginalCovariance(F.drift_key(i, kk))[0, 0])
         return ChunkResult(q, drift, q_std, d_std, tors)
 
-    def _run_batch_window(self, recording: Recording, cal: Calibration) -> pd.DataFrame:
-        """``batch=True`` with the numpy window (:mod:`.window`): the whole recording as one
-        window, Gauss-Newton from the closed form (a convex Huber pass first, as the gtsam
-        batch), every frame's marginal covariance by the banded factor's backward recursion."""
-        from .static import ClosedFormEstimator
 
-        solver = self._window
-        assert solver is not None
-        p = self.params
-        n = cal.n
-        valid = np.asarray(recording.valid, dtype=bool)
-        rows_valid = np.flatnonzero(valid)
-        t = np.asarray(recording.t, float)[rows_valid]
-        R = cal.world_orientations(recording.R_imu()[rows_valid])
-        # the tendons' q and its std, frame by frame as step() reads them
-        frames = list(frames_of(recording))
-        readings = [self._tendon_reading(frames[r]) for r in rows_valid]
-        tq = ts = None
-        if p.tendon_q_sigma_deg > 0 and any(rd is not None for rd in readings):
-            nan = np.full((n, 2), np.nan)
-            tq = np.array([nan if rd is None else rd.q for rd in readings], dtype=float)
-            ts = np.array(
-                [np.ones(n) if rd is None else np.sqrt(rd.q_var) for rd in readings], dtype=float
-            )
-        # Warm start: the closed form gives every frame's q and drift in one vectorised pass.
-        cf = ClosedFormEstimator().run(recording, cal)
-        q0 = cf[[c for i in range(1, n + 1) for c in schema.est_q(i)]].to_numpy(float)[rows_valid]
-        d0 = cf[[schema.est_drift(i) for i in range(1, n + 1)]].to_numpy(float)[rows_valid]
-        x0 = np.zeros((len(t), solver.model.d))
-        good = np.isfinite(q0).all(axis=1) & np.isfinite(d0).all(axis=1)
-        x0[good, : 2 * n] = q0[good]
-        x0[good, 2 * n : 3 * n] = d0[good]
-        tors_sigma = np.asarray(self._torsion_sigma, float) * np.ones(n) if self._torsion else 1.0
-        win = solver.of_frames(t, R, x0, tq, ts, np.broadcast_to(tors_sigma, (n,)))
-        if p.robust != "huber":
-            convex = WindowSolver(replace(solver.model, robust="huber"))
-            win, _ = convex.solve(win, p.batch_max_iterations)
-        win, cb = solver.solve(win, p.batch_max_iterations)
-        covs = solver.marginal_covariances(cb, len(t)) if p.std else None
-        x = win.x
-        q = x[:, : 2 * n].reshape(-1, n, 2)
-        # the same length filter as step(), frame by frame (it is sequential); the rest at once
-        L = None
-        if self._lengths is not None:
-            L = np.empty((len(t), n))
-            for j, reading in enumerate(readings):
-                if reading is not None:
-                    self._lengths = update_lengths(
-                        self._lengths,
-                        float(t[j]),
-                        reading,
-                        q[j],
-                        cal.tendons,
-                        p,
-                        self.filters_lengths,
-                    )
-                L[j] = self._lengths.L
-        tip = self.tip(q, L)
-        rows = len(valid)
-
-        def full(values: Array) -> Array:
-            out = np.full((rows,) + values.shape[1:], np.nan)
-            out[rows_valid] = values
-            return out
-
-        cols: dict[str, Array] = {"t": np.asarray(recording.t, float)}
-        for i in range(n):
-            cols.update(zip(schema.est_q(i + 1), full(q[:, i]).T, strict=True))
-        for i in range(n):
-            cols[schema.est_drift(i + 1)] = full(x[:, 2 * n + i])
-        cols.update(zip(schema.TIP, full(tip).T, strict=True))
-        std = None if covs is None else np.sqrt(np.diagonal(covs, axis1=1, axis2=2))
-        for i in range(n):
-            q_std = np.full((len(t), 2), np.nan) if std is None else std[:, 2 * i : 2 * i + 2]
-            cols.update(zip(schema.est_q_std(i + 1), full(q_std).T, strict=True))
-        for i in range(n):
-            d_std = np.full(len(t), np.nan) if std is None else std[:, 2 * n + i]
-            cols[schema.est_drift_std(i + 1)] = full(d_std)
-        if L is not None:
-            for i in range(n):
-                cols[schema.est_length(i + 1)] = full(L[:, i])
-        if self._torsion:
-            for i in range(n):
-                cols[schema.imu_diagnostic(i + 1, "torsion")] = full(x[:, 3 * n + i])
-        cols[schema.VALID] = valid.astype(float)
-        if len(t):
-            self._state = replace(
-                self._state,
-                k=len(t) - 1,
-                t=float(t[-1]),
-                q=q[-1].copy(),
-                drift=x[-1, 2 * n : 3 * n].copy(),
-                torsion=x[-1, 3 * n : 4 * n].copy() if self._torsion else None,
-            )
-        return pd.DataFrame(cols)
-
-
-#: ``map_chunks(fn, tasks) -> list`` of :meth:`SmootherEstimator.run`.
 ChunkMapper = Callable[[Callable[[Any], Any], list[Any]], list[Any]]
 
 
