@@ -282,21 +282,28 @@ def _frame_error_batched(
     )
     if H is None:
         return e.reshape(-1)
-    blocks, jd, jt = jac
-    idx = np.arange(n)
-    # (IMU i, key j, 3, 2) -> per key j, the (3 n, 2) column block
-    Hq = np.ascontiguousarray(np.transpose(blocks[0], (1, 0, 2, 3)).reshape(n, 3 * n, 2))
-    Hd = np.zeros((n, 3 * n, 1))
-    Hd[idx[:, None], 3 * idx[:, None] + np.arange(3), 0] = jd[0]
-    for j in range(n):
-        H[j] = Hq[j]
-        H[n + j] = Hd[j]
-    if jt is not None:
-        Ht = np.zeros((n, 3 * n, 1))
-        Ht[idx[:, None], 3 * idx[:, None] + np.arange(3), 0] = jt[0]
-        for j in range(n):
-            H[2 * n + j] = Ht[j]
+    for j, b in enumerate(_column_blocks(jac)[0]):
+        H[j] = b
     return e.reshape(-1)
+
+
+def _column_blocks(jac: tuple[Array, Array, Array | None]) -> list[list[Array]]:
+    """:func:`frame_residuals`' Jacobians of K frames as the frame factor hands them to gtsam:
+    per frame, one (3 n, c) column block per key, in the factor's key order (``q_1..q_n``,
+    ``theta_1..theta_n``, then ``tau_1..tau_n`` with torsion)."""
+    blocks, jd, jt = jac
+    K, n = jd.shape[:2]
+    # (frame, IMU i, key j, 3, 2) -> per frame and key j, the (3 n, 2) column block
+    Hq = np.ascontiguousarray(np.transpose(blocks, (0, 2, 1, 3, 4)).reshape(K, n, 3 * n, 2))
+    idx = np.arange(n)
+    rows = 3 * idx[:, None] + np.arange(3)
+    Hd = np.zeros((K, n, 3 * n, 1))
+    Hd[:, idx[:, None], rows, 0] = jd
+    Ht = None
+    if jt is not None:
+        Ht = np.zeros((K, n, 3 * n, 1))
+        Ht[:, idx[:, None], rows, 0] = jt
+    return [[*Hq[k], *Hd[k], *([] if Ht is None else Ht[k])] for k in range(K)]
 
 
 def frame_orientation_factor(
@@ -543,25 +550,12 @@ def prime_frame_caches(
         axes = np.ascontiguousarray(mount[:, 2, :])
     e, jac = frame_residuals(R_measured, R_W_0, imu_s, mount, axes, q, theta, tau, jacobians)
     e = e.reshape(K, 3 * n)
-    if jacobians:
-        # per key, the (3 n, c) column block the callback hands gtsam
-        blocks, jd, jt = jac
-        Hq = np.ascontiguousarray(np.transpose(blocks, (0, 2, 1, 3, 4)).reshape(K, n, 3 * n, 2))
-        idx = np.arange(n)
-        rows = 3 * idx[:, None] + np.arange(3)
-        Hd = np.zeros((K, n, 3 * n, 1))
-        Hd[:, idx[:, None], rows, 0] = jd
-        if torsion:
-            Ht = np.zeros((K, n, 3 * n, 1))
-            Ht[:, idx[:, None], rows, 0] = jt
+    columns = _column_blocks(jac) if jacobians else None
     # the callback's key order: q_1..q_n (x, y each), theta_1..theta_n, tau_1..tau_n
     at = np.concatenate([q.reshape(K, 2 * n), theta] + ([tau] if torsion else []), axis=1)
     for j, cache in enumerate(caches):
         cache.clear()
         cache["at"] = tuple(at[j].tolist())
         cache["e"] = e[j]
-        if jacobians:
-            H = [*Hq[j], *Hd[j]]
-            if torsion:
-                H += [*Ht[j]]
-            cache["H"] = H
+        if columns is not None:
+            cache["H"] = columns[j]
